@@ -1,0 +1,34 @@
+# torc: `make demo` runs the demo episode, `make test` runs lint + the whole test suite.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+export PYTHONUNBUFFERED := 1
+
+.PHONY: setup demo test lint bench-bus clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml requirements.lock
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -r requirements.lock
+	$(BIN)/python -m pip install -q --no-deps -e .
+	touch $(STAMP)
+
+demo: setup
+	$(BIN)/torc demo
+
+lint: setup
+	$(BIN)/ruff check protocol services tests
+	$(BIN)/ruff format --check protocol services tests
+
+test: lint
+	$(BIN)/python -m pytest -q
+
+bench-bus: setup
+	$(BIN)/python -m benchmarks.bus_roundtrip
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,99 @@
+"""The torc error hierarchy. Each error carries a wire code and its evidence.
+
+A handler raises one of these; the bus runtime turns it into a typed `ErrorReply`
+and the caller's client turns the reply back into the same class.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+
+class TorcError(Exception):
+    """Base of every torc error.
+
+    Args:
+        message: what went wrong and, where possible, what would have worked.
+        **evidence: machine-readable details (object id, candidate counts, valid choices).
+    """
+
+    code: ClassVar[str] = "internal"
+
+    def __init__(self, message: str, **evidence: Any) -> None:
+        super().__init__(message)
+        self.message = message
+        self.evidence = evidence
+
+    def __str__(self) -> str:
+        if not self.evidence:
+            return self.message
+        details = ", ".join(f"{k}={v!r}" for k, v in self.evidence.items())
+        return f"{self.message} ({details})"
+
+
+class DecodeError(TorcError):
+    """A message failed validation; `field` names the offending field."""
+
+    code = "decode"
+
+    def __init__(self, message: str, field: str = "", **evidence: Any) -> None:
+        super().__init__(f"{field}: {message}" if field else message, field=field, **evidence)
+        self.field = field
+
+
+class InvalidRequest(TorcError):
+    """A well-formed request asks for something impossible (unknown object, bad value)."""
+
+    code = "invalid_request"
+
+
+class NotFound(TorcError):
+    """A named thing (object, policy, scene, service) does not exist."""
+
+    code = "not_found"
+
+
+class PlanningFailed(TorcError):
+    """A planner (grasp, motion, task) found no solution within its limits."""
+
+    code = "planning_failed"
+
+
+class ExecutionFailed(TorcError):
+    """The simulator or robot could not carry out a command."""
+
+    code = "execution_failed"
+
+
+class RequestTimeout(TorcError):
+    """No reply arrived within the request's timeout."""
+
+    code = "timeout"
+
+
+class ServiceUnavailable(TorcError):
+    """No live service answers the key (not started, crashed, or unreachable)."""
+
+    code = "unavailable"
+
+
+class ConfigError(TorcError):
+    """A configuration value is missing or out of range."""
+
+    code = "config"
+
+
+ERROR_CLASSES: dict[str, type[TorcError]] = {
+    cls.code: cls
+    for cls in (
+        TorcError,
+        DecodeError,
+        InvalidRequest,
+        NotFound,
+        PlanningFailed,
+        ExecutionFailed,
+        RequestTimeout,
+        ServiceUnavailable,
+        ConfigError,
+    )
+}

@@ -1,0 +1,190 @@
+"""Task planning messages: policy selection, episode control and episode events."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from protocol.codec import message, struct
+
+Outcome = Literal["picked", "picked_target", "grasp_missed", "dropped", "failed"]
+EndReason = Literal[
+    "target_picked",
+    "no_graspable_object",
+    "pick_budget_spent",
+    "step_failed",
+    "stopped",
+]
+
+
+@struct
+class Candidate:
+    """An object the policy may choose.
+
+    Attributes:
+        object_id: the object.
+        name: its name in the scene (for logs and language prompts).
+        best_score: score of its best valid grasp.
+        n_grasps: number of valid grasps.
+        pixel_count: visible pixels.
+    """
+
+    object_id: int
+    name: str
+    best_score: float
+    n_grasps: int
+    pixel_count: int
+
+
+@struct
+class BlockedBy:
+    """Edge of the grasp-blocked-by graph: `blocked` is blocked by `blocker` with `weight`."""
+
+    blocked: int
+    blocker: int
+    weight: float
+
+
+@message("torc.SelectRequest")
+class SelectRequest:
+    """Ask a selection policy which object to remove next.
+
+    Attributes:
+        episode_id: the episode.
+        step: pick index k, from 0.
+        target_id: the target object.
+        target_description: the target's natural-language description.
+        target_visible: whether perception sees the target.
+        candidates: objects with at least one valid grasp (never empty).
+        visible_ids: every visible object.
+        blocked_by: the grasp-blocked-by relations.
+        seed: seed for any randomness in the choice.
+    """
+
+    episode_id: str
+    step: int
+    target_id: int
+    target_description: str
+    target_visible: bool
+    candidates: list[Candidate]
+    visible_ids: list[int]
+    blocked_by: list[BlockedBy]
+    seed: int
+
+
+@message("torc.SelectReply")
+class SelectReply:
+    """A policy's choice.
+
+    Attributes:
+        object_id: the chosen object; must be one of the request's candidates.
+        policy: name of the policy that chose.
+        rationale: why (free text, for logs).
+    """
+
+    object_id: int
+    policy: str
+    rationale: str
+
+
+@message("torc.SetPolicyRequest")
+class SetPolicyRequest:
+    """Switch the executive's active policy; takes effect at the next step."""
+
+    policy: str
+
+
+@message("torc.SetPolicyReply")
+class SetPolicyReply:
+    """The executive's active policy after a `SetPolicyRequest`."""
+
+    policy: str
+    previous: str
+
+
+@message("torc.EpisodeRequest")
+class EpisodeRequest:
+    """Run one episode.
+
+    Attributes:
+        scene: scene for the simulator to reset to ("" = keep the loaded one).
+        policy: selection policy name (`random`, ...).
+        seed: episode seed (policy choices, grasp sampling).
+        max_picks: pick budget.
+        episode_id: caller-chosen id, used in events and logs.
+    """
+
+    scene: str
+    policy: str
+    seed: int
+    max_picks: int
+    episode_id: str
+
+
+@struct
+class StepRecord:
+    """One pick step as the executive saw it.
+
+    Attributes:
+        step: pick index k.
+        policy: the policy that chose.
+        object_id: the chosen object (0 when no choice was made).
+        object_name: its name.
+        grasp_score: score of the grasp that was planned (0 if none).
+        outcome: what happened.
+        detail: free text (failure reasons, rationale).
+        picks: picks so far including this one.
+        drops: non-target objects dropped so far.
+        target_visible: whether the target was visible at the start of the step.
+        service_s: time spent in each service in this step [s].
+        step_s: wall time of the whole step [s].
+    """
+
+    step: int
+    policy: str
+    object_id: int
+    object_name: str
+    grasp_score: float
+    outcome: Outcome
+    detail: str
+    picks: int
+    drops: int
+    target_visible: bool
+    service_s: dict[str, float]
+    step_s: float
+
+
+@message("torc.StepEvent")
+class StepEvent:
+    """Published on the events topic after every step."""
+
+    episode_id: str
+    record: StepRecord
+
+
+@message("torc.EpisodeResult")
+class EpisodeResult:
+    """How an episode ended.
+
+    Attributes:
+        episode_id: the episode.
+        scene: scene name.
+        policy: policy active at the end.
+        success: the target ended picked (in the bin).
+        reason: why it ended.
+        detail: human-readable reason text.
+        picks: picks made.
+        drops: non-target objects dropped.
+        steps: every step.
+        total_s: wall time [s].
+    """
+
+    episode_id: str
+    scene: str
+    policy: str
+    success: bool
+    reason: EndReason
+    detail: str
+    picks: int
+    drops: int
+    steps: list[StepRecord]
+    total_s: float

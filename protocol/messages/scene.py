@@ -1,0 +1,123 @@
+"""Scene messages: the episode's world description and perception's per-object view of it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from protocol.codec import array, message, struct
+from protocol.messages.sensing import Observation
+
+
+@struct
+class BinSpec:
+    """The deposit bin, an open box beside the table.
+
+    Attributes:
+        center_m: centre of the bin floor's top surface in the world frame [m].
+        inner_size_m: inner extent along world x and y [m].
+        wall_height_m: wall height above the floor [m].
+    """
+
+    center_m: tuple[float, float, float]
+    inner_size_m: tuple[float, float]
+    wall_height_m: float
+
+
+@message("torc.EpisodeInfoRequest")
+class EpisodeInfoRequest:
+    """Ask the simulator which scene is loaded and what the target is."""
+
+
+@message("torc.ResetRequest")
+class ResetRequest:
+    """Reset the simulator to a scene's initial state.
+
+    Attributes:
+        scene: scene name or path the simulator can load; "" reloads the current one.
+        seed: seed for any randomness in the reset (e.g. small pose noise).
+    """
+
+    scene: str
+    seed: int
+
+
+@message("torc.EpisodeInfo")
+class EpisodeInfo:
+    """What the executive needs to know about the loaded scene.
+
+    Attributes:
+        scene: scene name.
+        target_id: object id of the target.
+        target_description: natural-language description of the target.
+        object_names: object id -> name, for every object in the scene.
+        table_z_m: height of the table top in the world frame [m].
+        bin: the deposit bin.
+        observe_q_rad: the arm pose from which the camera sees the table unobstructed [rad].
+    """
+
+    scene: str
+    target_id: int
+    target_description: str
+    object_names: dict[int, str]
+    table_z_m: float
+    bin: BinSpec
+    observe_q_rad: np.ndarray = array("<f8", (7,))
+
+
+@struct
+class ObjectSegment:
+    """One segmented object, back-projected to the world frame.
+
+    Attributes:
+        object_id: instance id (the scene's id in simulation).
+        pixel_count: number of pixels in the object's mask.
+        bbox_px: (u_min, v_min, u_max, v_max) of the mask [px].
+        points_world: Nx3 surface points in the world frame [m], float32.
+        normals_world: Nx3 unit surface normals, pointing towards the camera, float32.
+        centroid_world: mean of the points [m].
+    """
+
+    object_id: int
+    pixel_count: int
+    bbox_px: tuple[int, int, int, int]
+    points_world: np.ndarray = array("<f4", (None, 3))
+    normals_world: np.ndarray = array("<f4", (None, 3))
+    centroid_world: tuple[float, float, float]
+
+
+@message("torc.PerceiveRequest")
+class PerceiveRequest:
+    """Segment and back-project one observation.
+
+    Attributes:
+        observation: the frame to process.
+        target_id: the target's instance id, to report whether it is visible.
+    """
+
+    observation: Observation
+    target_id: int
+
+
+@message("torc.SceneState")
+class SceneState:
+    """Perception's output: every visible object as a point cloud, plus the label image.
+
+    Attributes:
+        stamp_s: the observation's capture time [s].
+        objects: the visible objects, sorted by id.
+        labels: HxW int32 label image (0 = background), the per-object pixel masks.
+        target_id: the target's id.
+        target_visible: whether the target has enough pixels to be called visible.
+        camera_position_world: camera optical centre [m].
+    """
+
+    stamp_s: float
+    objects: list[ObjectSegment]
+    labels: np.ndarray = array("<i4", (None, None))
+    target_id: int
+    target_visible: bool
+    camera_position_world: tuple[float, float, float]
+
+    def object(self, object_id: int) -> ObjectSegment | None:
+        """The segment with `object_id`, or None when it is not visible."""
+        return next((o for o in self.objects if o.object_id == object_id), None)

@@ -1,0 +1,89 @@
+"""Bind a service's handlers to its keys and run it until SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+
+from protocol import keys as K
+from protocol.bus import Bus
+from protocol.errors import TorcError
+from protocol.messages import HealthRequest
+from services.common.service import Endpoint, Service
+
+log = logging.getLogger("torc.runtime")
+
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+def bind(service: Service, bus: Bus, ns: str) -> list[str]:
+    """Serve every endpoint of `service` (plus `health`) on `bus`; return the keys."""
+    keys = K.Keys(ns)
+    served = []
+    for ep in [*service.endpoints(), _health(service)]:
+        key = keys.endpoint(service.name, ep.name)
+        bus.serve(key, ep.request, ep.handler)
+        served.append(key)
+    bus.declare_alive(keys.alive(service.name, service.instance))
+    return served
+
+
+def _health(service: Service) -> Endpoint:
+    return Endpoint(K.HEALTH, HealthRequest, service.health)
+
+
+def run(service: Service, connect: str, ns: str, stop: threading.Event | None = None) -> None:
+    """Connect to the router, serve `service` until `stop` is set or a signal arrives."""
+    stop = stop or threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    bus = Bus.connect(connect, service.name)
+    try:
+        served = bind(service, bus, ns)
+        log.info("%s/%s ready on %s: %s", service.name, service.instance, connect, served)
+        print(f"[{service.name}] ready (ns={ns}, pid={os.getpid()})", flush=True)
+        stop.wait()
+    finally:
+        bus.close()
+        service.close()
+
+
+def common_parser(description: str) -> argparse.ArgumentParser:
+    """Argument parser with the flags every service takes."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument(
+        "--connect",
+        default=DEFAULT_CONNECT,
+        help=f"Zenoh router endpoint to connect to (default {DEFAULT_CONNECT})",
+    )
+    parser.add_argument("--ns", default="cell0", help="cell namespace (default cell0)")
+    parser.add_argument("--instance", default=str(os.getpid()), help="instance id (default: pid)")
+    parser.add_argument("--log-level", default="WARNING", help="Python log level")
+    return parser
+
+
+def service_main(
+    description: str,
+    build: Callable[[argparse.Namespace], Service],
+    add_args: Callable[[argparse.ArgumentParser], None] | None = None,
+    argv: list[str] | None = None,
+) -> int:
+    """Entry point of ``python -m services.<name>``: parse flags, build, run."""
+    parser = common_parser(description)
+    if add_args is not None:
+        add_args(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="%(name)s %(levelname)s %(message)s")
+    try:
+        K.check_name(args.ns, "namespace")
+        service = build(args)
+        run(service, args.connect, args.ns)
+    except TorcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0

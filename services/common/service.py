@@ -1,0 +1,58 @@
+"""The base class of a torc service: a plain object with typed handlers, no Zenoh inside."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from protocol.messages import HealthReply, HealthRequest
+
+VERSION = "0.1.0"
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One request handler of a service.
+
+    Attributes:
+        name: endpoint segment of the key (``torc/<ns>/<service>/<name>``).
+        request: the request message type the handler takes.
+        handler: typed request in, typed reply out; raises a `TorcError` on failure.
+    """
+
+    name: str
+    request: type
+    handler: Callable[[Any], Any]
+
+
+class Service:
+    """Base of every service. Subclasses set `name` and list their `endpoints()`."""
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, instance: str = "0") -> None:
+        self.instance = instance
+        self._started = time.monotonic()
+
+    def endpoints(self) -> list[Endpoint]:
+        """The service's request handlers (the runtime adds `health`)."""
+        return []
+
+    def health_detail(self) -> dict[str, str]:
+        """Service-specific status for the health reply."""
+        return {}
+
+    def health(self, _request: HealthRequest) -> HealthReply:
+        """Answer a health request."""
+        return HealthReply(
+            service=self.name,
+            instance=self.instance,
+            version=VERSION,
+            uptime_s=time.monotonic() - self._started,
+            detail=self.health_detail(),
+        )
+
+    def close(self) -> None:
+        """Release resources (renderers, files) when the process stops."""

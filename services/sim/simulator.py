@@ -1,0 +1,339 @@
+"""The simulated cell: one scene on MuJoCo physics, observed and driven like the real robot.
+
+`Simulator.execute` runs joint trajectories on the position servos at the physics rate,
+then the gripper command; what is held, in the bin or dropped is read from physics state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from protocol.errors import InvalidRequest
+from services.robot.model import RobotModel
+from services.sim.camera import Camera, Frame
+from services.sim.scene import Scene
+from services.sim.world import (
+    FINGER_CLOSED_CTRL_M,
+    FINGER_OPEN_CTRL_M,
+    build_model,
+    object_body_name,
+)
+
+# Arm pose for observation: turned toward the bin side and folded, out of the camera's view
+# of the table (checked by tests/sim/test_simulator.py).
+OBSERVE_Q = (-2.5, 0.5, 0.0, -2.3, 0.0, 2.8, 0.785)  # [rad]
+
+HOLD_AFTER_MOTION_S = 0.3  # settle at the last waypoint before the gripper command [s]
+GRIPPER_TIMEOUT_S = 1.5
+GRIPPER_MIN_S = 0.15
+GRIPPER_STILL_M_S = 2e-3  # finger speed below which the gripper is done [m/s]
+TRACKING_LIMIT_RAD = 0.15  # abort: the arm cannot follow the commanded trajectory
+ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table or bin [N]
+START_TOLERANCE_RAD = 0.05  # a trajectory starting at t=0 must start here
+
+
+@dataclass(frozen=True)
+class TrajectorySegment:
+    """A timed joint path for the arm, then a gripper command.
+
+    Attributes:
+        times_s: waypoint times from the segment start [s], (N,), non-decreasing, >= 0.
+        q_rad: arm joint waypoints [rad], (N, 7).
+        gripper_after: "open", "close" or "none", run after the arm settles.
+    """
+
+    times_s: np.ndarray
+    q_rad: np.ndarray
+    gripper_after: Literal["open", "close", "none"] = "none"
+
+    def __post_init__(self) -> None:
+        times = np.asarray(self.times_s, float).reshape(-1)
+        q = np.asarray(self.q_rad, float)
+        if q.ndim != 2 or q.shape != (times.size, 7) or times.size == 0:
+            raise InvalidRequest(
+                f"q_rad must be (N, 7) with N = len(times_s) >= 1, got {q.shape}",
+                field="q_rad",
+            )
+        if np.any(np.diff(times) < 0) or times[0] < 0 or not np.all(np.isfinite(times)):
+            raise InvalidRequest("times_s must be finite, >= 0 and non-decreasing", field="times_s")
+        if not np.all(np.isfinite(q)):
+            raise InvalidRequest("q_rad must be finite", field="q_rad")
+        if self.gripper_after not in ("open", "close", "none"):
+            raise InvalidRequest(
+                f"gripper_after must be 'open', 'close' or 'none', got {self.gripper_after!r}",
+                field="gripper_after",
+            )
+        object.__setattr__(self, "times_s", times)
+        object.__setattr__(self, "q_rad", q)
+
+
+@dataclass(frozen=True)
+class ExecutionOutcome:
+    """What physics says after a list of segments ran.
+
+    Attributes:
+        held_object_id: object touching both finger pads at the end, or None.
+        grasped_after_close: object between both fingers right after the last "close"
+            command (None if none was closed on or no close command ran).
+        in_bin_ids: objects whose centre of mass lies inside the bin.
+        dropped_ids: objects neither on the table, nor in the bin, nor held.
+        final_q_rad: arm joints at the end [rad], (7,).
+        tracking_error_max_rad: largest |commanded - measured| joint error during motion.
+        segments_done: how many segments ran to completion.
+        reason: why execution stopped early, or "" when everything ran.
+    """
+
+    held_object_id: int | None
+    grasped_after_close: int | None
+    in_bin_ids: tuple[int, ...]
+    dropped_ids: tuple[int, ...]
+    final_q_rad: np.ndarray
+    tracking_error_max_rad: float
+    segments_done: int
+    reason: str = ""
+    object_poses: dict[int, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True when every segment ran without an abort."""
+        return not self.reason
+
+
+class Simulator:
+    """MuJoCo world of one scene with the Panda.
+
+    Args:
+        scene: the scene to simulate (object poses are the initial state).
+        robot: shared robot model; the MuJoCo robot is built from it.
+        width: camera image width [pixels].
+        height: camera image height [pixels].
+    """
+
+    def __init__(self, scene: Scene, robot: RobotModel, width: int = 640, height: int = 480):
+        self.scene, self.robot = scene, robot
+        self.model = build_model(scene, robot)
+        self.data = mujoco.MjData(self.model)
+        self._size = (width, height)
+        self._camera: Camera | None = None
+        m = self.model
+        self._arm_qpos = np.array([m.jnt_qposadr[self._jid(n)] for n in robot.spec.arm_joints])
+        self._arm_dof = np.array([m.jnt_dofadr[self._jid(n)] for n in robot.spec.arm_joints])
+        fingers = robot.spec.finger_joints
+        self._finger_qpos = np.array([m.jnt_qposadr[self._jid(n)] for n in fingers])
+        self._finger_dof = np.array([m.jnt_dofadr[self._jid(n)] for n in fingers])
+        # kv / kp of each arm servo [s]: how far the target must lead to cancel damping lag.
+        self._lead_s = m.actuator_biasprm[:7, 2] / m.actuator_biasprm[:7, 1]
+        self._object_body = {
+            o.id: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, object_body_name(o.id))
+            for o in scene.objects
+        }
+        self._body_object = {b: oid for oid, b in self._object_body.items()}
+        self._object_qpos = {
+            oid: m.jnt_qposadr[m.body_jntadr[b]] for oid, b in self._object_body.items()
+        }
+        finger_bodies = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
+            for n in ("panda_leftfinger", "panda_rightfinger")
+        ]
+        self._finger_bodies = tuple(finger_bodies)
+        robot_names = [f"panda_link{i}" for i in range(8)] + [
+            "panda_leftfinger",
+            "panda_rightfinger",
+        ]
+        self._robot_bodies = {
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot_names
+        }
+        self.reset()
+
+    def _jid(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    # --- state -------------------------------------------------------------------------
+    def reset(self, arm_q: Sequence[float] | None = None) -> None:
+        """Objects back to the scene poses at rest, arm at `arm_q` (default home), open hand."""
+        mujoco.mj_resetData(self.model, self.data)
+        for obj in self.scene.objects:
+            adr = self._object_qpos[obj.id]
+            self.data.qpos[adr : adr + 3] = obj.pose.position_m
+            self.data.qpos[adr + 3 : adr + 7] = obj.pose.quat_wxyz
+        q = np.asarray(self.robot.spec.home_q if arm_q is None else arm_q, float)
+        self.data.qpos[self._arm_qpos] = q
+        self.data.qpos[self._finger_qpos] = FINGER_OPEN_CTRL_M
+        self.data.ctrl[:7] = q
+        self.data.ctrl[7:9] = FINGER_OPEN_CTRL_M
+        mujoco.mj_forward(self.model, self.data)
+
+    def settle(self, seconds: float) -> None:
+        """Step physics for `seconds` [s] holding the current servo targets."""
+        mujoco.mj_step(
+            self.model, self.data, nstep=max(1, round(seconds / self.model.opt.timestep))
+        )
+
+    def arm_q(self) -> np.ndarray:
+        """Measured arm joints (7,) [rad]."""
+        return self.data.qpos[self._arm_qpos].copy()
+
+    def gripper_width_m(self) -> float:
+        """Distance between the finger pads [m] (sum of both finger joints)."""
+        return float(self.data.qpos[self._finger_qpos].sum())
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        """Privileged state: T_world_object (4, 4) [m] of each object's base frame."""
+        poses = {}
+        for oid, b in self._object_body.items():
+            T = np.eye(4)
+            T[:3, :3] = self.data.xmat[b].reshape(3, 3)
+            T[:3, 3] = self.data.xpos[b]
+            poses[oid] = T
+        return poses
+
+    def render(self) -> Frame:
+        """Camera observation of the current state (creates the renderer on first use)."""
+        if self._camera is None:
+            self._camera = Camera(self.model, [o.id for o in self.scene.objects], *self._size)
+        return self._camera.render(self.data)
+
+    # --- physics queries ---------------------------------------------------------------
+    def objects_between_fingers(self) -> set[int]:
+        """Objects in contact with both the left and the right finger."""
+        touching: dict[int, set[int]] = {}
+        for c in self.data.contact[: self.data.ncon]:
+            b1, b2 = self.model.geom_bodyid[c.geom1], self.model.geom_bodyid[c.geom2]
+            for finger, other in ((b1, b2), (b2, b1)):
+                if finger in self._finger_bodies and other in self._body_object:
+                    touching.setdefault(self._body_object[other], set()).add(finger)
+        return {oid for oid, fingers in touching.items() if len(fingers) == 2}
+
+    def held_object_id(self) -> int | None:
+        """The object pinched by both fingers (the lowest id if several), or None."""
+        between = self.objects_between_fingers()
+        return min(between) if between else None
+
+    def classify_objects(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(in_bin_ids, dropped_ids) from the objects' centres of mass; held ones excluded."""
+        t, b = self.scene.table, self.scene.bin
+        held = self.objects_between_fingers()
+        in_bin, dropped = [], []
+        for oid, body in self._object_body.items():
+            x, y, z = self.data.xipos[body]
+            if (
+                abs(x - b.center_m[0]) < 0.5 * b.inner_size_m[0]
+                and abs(y - b.center_m[1]) < 0.5 * b.inner_size_m[1]
+                and b.floor_z_m - 0.01 < z < b.floor_z_m + b.wall_height_m
+            ):
+                in_bin.append(oid)
+                continue
+            on_table = (
+                abs(x - t.center_m[0]) <= 0.5 * t.size_m[0]
+                and abs(y - t.center_m[1]) <= 0.5 * t.size_m[1]
+                and z > t.center_m[2]
+            )
+            if not on_table and oid not in held:
+                dropped.append(oid)
+        return tuple(in_bin), tuple(dropped)
+
+    def _arm_static_contact_n(self) -> float:
+        """Total normal force [N] that the robot exerts on the static world (table, bin)."""
+        total = 0.0
+        force = np.zeros(6)
+        for i, c in enumerate(self.data.contact[: self.data.ncon]):
+            b1, b2 = self.model.geom_bodyid[c.geom1], self.model.geom_bodyid[c.geom2]
+            if (b1 in self._robot_bodies and b2 == 0) or (b2 in self._robot_bodies and b1 == 0):
+                mujoco.mj_contactForce(self.model, self.data, i, force)
+                total += abs(force[0])
+        return total
+
+    # --- execution ---------------------------------------------------------------------
+    def execute(self, segments: Sequence[TrajectorySegment]) -> ExecutionOutcome:
+        """Run `segments` in order on the physics; stop at the first one that fails."""
+        dt = self.model.opt.timestep
+        err_max, reason, done, grasped = 0.0, "", 0, None
+        for k, seg in enumerate(segments):
+            q_now = self.arm_q()
+            times, path = seg.times_s, seg.q_rad
+            if times[0] > 0.0:
+                times, path = np.concatenate([[0.0], times]), np.vstack([q_now, path])
+            elif np.max(np.abs(path[0] - q_now)) > START_TOLERANCE_RAD:
+                raise InvalidRequest(
+                    f"segment {k} starts {np.max(np.abs(path[0] - q_now)):.3f} rad away from the "
+                    "current arm configuration at t=0; start it at the current q or at t > 0",
+                    segment=k,
+                )
+            lo, hi = self.robot.lower_rad, self.robot.upper_rad
+            if np.any(path < lo - 1e-6) or np.any(path > hi + 1e-6):
+                raise InvalidRequest(f"segment {k} leaves the joint limits", segment=k)
+            reason, err = self._track(times, path, dt)
+            err_max = max(err_max, err)
+            if reason:
+                reason = f"segment {k}: {reason}"
+                break
+            self.settle(HOLD_AFTER_MOTION_S)
+            if seg.gripper_after != "none":
+                self._run_gripper(seg.gripper_after == "close")
+                if seg.gripper_after == "close":
+                    grasped = self.held_object_id()
+            done = k + 1
+        in_bin, dropped = self.classify_objects()
+        return ExecutionOutcome(
+            held_object_id=self.held_object_id(),
+            grasped_after_close=grasped,
+            in_bin_ids=in_bin,
+            dropped_ids=dropped,
+            final_q_rad=self.arm_q(),
+            tracking_error_max_rad=err_max,
+            segments_done=done,
+            reason=reason,
+            object_poses=self.object_poses(),
+        )
+
+    def _track(self, times: np.ndarray, path: np.ndarray, dt: float) -> tuple[str, float]:
+        """Servo along the linear interpolation of `path`; returns (abort reason, max error).
+
+        The servo target leads the path by (kv / kp) * velocity, which cancels the servo's
+        damping lag: the arm sees a PD law with velocity feedforward, like the real Panda's
+        joint impedance controller.
+        """
+        t = np.arange(1, int(np.ceil(times[-1] / dt)) + 1) * dt
+        targets = np.column_stack([np.interp(t, times, path[:, j]) for j in range(7)])
+        durations = np.diff(times)
+        slopes = np.zeros((len(times), 7))
+        moving = durations > 0
+        slopes[:-1][moving] = np.diff(path, axis=0)[moving] / durations[moving, None]
+        index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
+        commands = targets + slopes[index] * self._lead_s
+        t0, err_max = self.data.time, 0.0
+        for i in range(len(t)):
+            self.data.ctrl[:7] = commands[i]
+            mujoco.mj_step(self.model, self.data)
+            err = float(np.max(np.abs(targets[i] - self.data.qpos[self._arm_qpos])))
+            err_max = max(err_max, err)
+            if err > TRACKING_LIMIT_RAD:
+                self.data.ctrl[:7] = self.arm_q()  # stop where it is, like a reflex
+                return (
+                    f"could not track: joint error {err:.3f} rad at t={self.data.time - t0:.2f} s"
+                ), err_max
+            if i % 10 == 9:
+                force = self._arm_static_contact_n()
+                if force > ARM_CONTACT_LIMIT_N:
+                    self.data.ctrl[:7] = self.arm_q()
+                    return f"arm collided: {force:.0f} N on the static world", err_max
+        self.data.ctrl[:7] = targets[-1]
+        return "", err_max
+
+    def _run_gripper(self, close: bool) -> None:
+        """Drive the fingers closed or open; wait until they stop or `GRIPPER_TIMEOUT_S`."""
+        self.data.ctrl[7:9] = FINGER_CLOSED_CTRL_M if close else FINGER_OPEN_CTRL_M
+        dt = self.model.opt.timestep
+        min_steps, max_steps = int(GRIPPER_MIN_S / dt), int(GRIPPER_TIMEOUT_S / dt)
+        still = 0
+        for i in range(max_steps):
+            mujoco.mj_step(self.model, self.data)
+            moving = np.max(np.abs(self.data.qvel[self._finger_dof])) > GRIPPER_STILL_M_S
+            still = 0 if moving else still + 1
+            if i >= min_steps and still >= 25:
+                break

@@ -1,0 +1,188 @@
+"""One valid instance of every wire message, for round-trip tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from protocol import messages as m
+
+RNG = np.random.default_rng(0)
+
+
+def camera() -> m.CameraInfo:
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    return m.CameraInfo(K=K, T_world_camera=np.eye(4), width_px=640, height_px=480)
+
+
+def observation(h: int = 48, w: int = 64) -> m.Observation:
+    return m.Observation(
+        stamp_s=1.5,
+        rgb=RNG.integers(0, 255, (h, w, 3), dtype=np.uint8),
+        depth_m=RNG.random((h, w), dtype=np.float32),
+        segmentation=RNG.integers(0, 4, (h, w)).astype(np.int32),
+        camera=camera(),
+        arm_q_rad=np.zeros(7),
+        gripper_width_m=0.08,
+    )
+
+
+def segment(oid: int = 1) -> m.ObjectSegment:
+    pts = RNG.random((20, 3), dtype=np.float32)
+    nrm = np.tile(np.array([0, 0, 1], np.float32), (20, 1))
+    return m.ObjectSegment(
+        object_id=oid,
+        pixel_count=20,
+        bbox_px=(1, 2, 3, 4),
+        points_world=pts,
+        normals_world=nrm,
+        centroid_world=tuple(float(v) for v in pts.mean(0)),
+    )
+
+
+def scene_state() -> m.SceneState:
+    return m.SceneState(
+        stamp_s=1.0,
+        objects=[segment(1), segment(2)],
+        labels=np.zeros((4, 5), np.int32),
+        target_id=2,
+        target_visible=True,
+        camera_position_world=(0.0, 0.0, 1.0),
+    )
+
+
+def grasp() -> m.Grasp:
+    return m.Grasp(
+        T_world_hand=np.eye(4),
+        width_m=0.05,
+        score=0.9,
+        q_rad=np.zeros(7),
+        q_pregrasp_rad=np.ones(7),
+    )
+
+
+def bin_spec() -> m.BinSpec:
+    return m.BinSpec(center_m=(0.35, -0.62, -0.05), inner_size_m=(0.3, 0.26), wall_height_m=0.1)
+
+
+def traj_segment() -> m.TrajectorySegment:
+    return m.TrajectorySegment(
+        name="approach",
+        times_s=np.array([0.0, 0.5, 1.0]),
+        q_rad=np.zeros((3, 7)),
+        gripper_after="open",
+        planning_s=0.2,
+    )
+
+
+def step_record() -> m.StepRecord:
+    return m.StepRecord(
+        step=0,
+        policy="random",
+        object_id=3,
+        object_name="box",
+        grasp_score=0.5,
+        outcome="picked",
+        detail="",
+        picks=1,
+        drops=0,
+        target_visible=False,
+        service_s={"grasp": 0.4},
+        step_s=3.0,
+    )
+
+
+def all_messages() -> list[object]:
+    """One instance of every registered message type."""
+    return [
+        m.ErrorReply(code="decode", message="bad", evidence={"field": "x"}, service="sim"),
+        m.HealthRequest(),
+        m.HealthReply(service="sim", instance="1", version="0.1", uptime_s=2.0, detail={}),
+        m.ObserveRequest(),
+        observation(),
+        m.EpisodeInfoRequest(),
+        m.ResetRequest(scene="demo", seed=3),
+        m.EpisodeInfo(
+            scene="demo",
+            target_id=2,
+            target_description="the small red mug",
+            object_names={1: "box", 2: "mug"},
+            table_z_m=0.0,
+            bin=bin_spec(),
+            observe_q_rad=np.zeros(7),
+        ),
+        m.PerceiveRequest(observation=observation(), target_id=2),
+        scene_state(),
+        m.GraspRequest(scene=scene_state(), table_z_m=0.0, seed=1),
+        m.GraspPlan(
+            objects=[
+                m.ObjectGrasps(
+                    object_id=1,
+                    grasps=[grasp()],
+                    n_candidates=10,
+                    rejected={"blocked": 3},
+                    blocked_by={2: 1.0},
+                )
+            ],
+            elapsed_s=0.1,
+        ),
+        m.PickRequest(
+            object_id=1,
+            grasps=[grasp()],
+            scene=scene_state(),
+            start_q_rad=np.zeros(7),
+            table_z_m=0.0,
+            bin=bin_spec(),
+        ),
+        m.PickPlan(
+            object_id=1, grasp_index=0, segments=[traj_segment()], failures=[], elapsed_s=1.0
+        ),
+        m.MoveRequest(
+            start_q_rad=np.zeros(7),
+            goal_q_rad=np.ones(7),
+            scene=scene_state(),
+            table_z_m=0.0,
+            bin=bin_spec(),
+        ),
+        m.MovePlan(segment=traj_segment()),
+        m.ExecuteRequest(segments=[traj_segment()], expected_object_id=1),
+        m.ExecutionResult(
+            held_object_id=1,
+            in_bin_ids=[1],
+            dropped_ids=[],
+            final_q_rad=np.zeros(7),
+            max_tracking_error_rad=0.01,
+            elapsed_s=2.0,
+            sim_time_s=5.0,
+            reason="",
+        ),
+        m.SelectRequest(
+            episode_id="e",
+            step=0,
+            target_id=2,
+            target_description="the mug",
+            target_visible=False,
+            candidates=[
+                m.Candidate(object_id=1, name="box", best_score=0.3, n_grasps=2, pixel_count=9)
+            ],
+            visible_ids=[1],
+            blocked_by=[m.BlockedBy(blocked=2, blocker=1, weight=1.0)],
+            seed=0,
+        ),
+        m.SelectReply(object_id=1, policy="random", rationale="uniform"),
+        m.SetPolicyRequest(policy="random"),
+        m.SetPolicyReply(policy="random", previous="oracle"),
+        m.EpisodeRequest(scene="demo", policy="random", seed=0, max_picks=10, episode_id="e"),
+        m.StepEvent(episode_id="e", record=step_record()),
+        m.EpisodeResult(
+            episode_id="e",
+            scene="demo",
+            policy="random",
+            success=True,
+            reason="target_picked",
+            detail="",
+            picks=3,
+            drops=0,
+            steps=[step_record()],
+            total_s=30.0,
+        ),
+    ]

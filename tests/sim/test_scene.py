@@ -1,0 +1,87 @@
+"""Scene files: JSON round trip, field-naming validation errors, shape meshes."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+import trimesh
+
+from protocol.errors import ConfigError
+from services.sim.meshes import shape_parts
+from services.sim.scene import BottleShape, MugShape, Scene, load_scene, save_scene
+
+DEMO = Path(__file__).resolve().parents[2] / "data" / "scenes" / "demo.json"
+
+
+@pytest.fixture()
+def demo_raw() -> dict:
+    return json.loads(DEMO.read_text())
+
+
+def test_demo_round_trips_through_json(tmp_path: Path) -> None:
+    """Loading, saving and loading again gives an identical scene."""
+    scene = load_scene(DEMO)
+    save_scene(scene, tmp_path / "copy.json")
+    again = load_scene(tmp_path / "copy.json")
+    assert again == scene
+    assert Scene.from_dict(scene.to_dict()) == scene
+    assert scene.target.object_id in {o.id for o in scene.objects}
+    kinds = {o.shape.kind for o in scene.objects}
+    assert {"box", "mug", "bottle"} <= kinds
+
+
+def test_bad_field_is_named(demo_raw: dict) -> None:
+    """A negative radius fails with the path of the offending field."""
+    raw = copy.deepcopy(demo_raw)
+    mug_index = next(i for i, o in enumerate(raw["objects"]) if o["shape"]["kind"] == "mug")
+    raw["objects"][mug_index]["shape"]["radius_m"] = -0.01
+    with pytest.raises(ConfigError) as err:
+        Scene.from_dict(raw)
+    assert err.value.evidence["field"] == f"objects[{mug_index}].shape.radius_m"
+    assert "must be > 0" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda r: r["objects"][0]["shape"].update(kind="teapot"), "objects[0].shape.kind"),
+        (
+            lambda r: r["objects"][0]["pose"].update(quat_wxyz=[1, 1, 0, 0]),
+            "objects[0].pose.quat_wxyz",
+        ),
+        (lambda r: r["objects"][1].update(id=0), "objects[1].id"),
+        (lambda r: r["target"].update(object_id=99), "target.object_id"),
+        (lambda r: r.update(schema="torc.scene/0"), "schema"),
+        (lambda r: r["bin"].pop("floor_z_m"), "bin.floor_z_m"),
+        (lambda r: r["objects"][0].update(rgba=[1, 0, 0]), "objects[0].rgba"),
+    ],
+)
+def test_invalid_scenes_name_the_field(demo_raw: dict, edit, field: str) -> None:
+    """Each kind of invalid input raises ConfigError whose `field` points at it."""
+    raw = copy.deepcopy(demo_raw)
+    edit(raw)
+    with pytest.raises(ConfigError) as err:
+        Scene.from_dict(raw)
+    assert err.value.evidence["field"] == field
+
+
+def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
+    """A missing scene path raises ConfigError, not FileNotFoundError."""
+    with pytest.raises(ConfigError):
+        load_scene(tmp_path / "nope.json")
+
+
+@pytest.mark.parametrize("shape", [MugShape(0.04, 0.09), BottleShape(0.03, 0.2)])
+def test_mesh_shapes_are_watertight_with_convex_pieces(shape) -> None:
+    """Visual meshes are closed; collision pieces are convex and cover the visual bounds."""
+    parts = shape_parts(shape)
+    assert parts.visual.is_watertight
+    assert all(p.is_convex for p in parts.collision)
+    union = trimesh.util.concatenate(list(parts.collision))
+    assert union.bounds == pytest.approx(parts.visual.bounds, abs=2e-3)
+    assert parts.visual.bounds[0][2] == pytest.approx(0.0)  # base frame at the bottom
+    if isinstance(shape, MugShape):
+        assert len(parts.collision) >= 8  # a concave cup needs a ring of wall pieces
