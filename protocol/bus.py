@@ -8,6 +8,7 @@ transport and `CongestionControl.BLOCK` on the `DATA` priority; droppable traffi
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -274,10 +275,8 @@ class Bus:
         for w in self._workers:
             w.join(timeout=2.0)
         for entity in [*self._tokens, *self._subscribers, *(s.queryable for s in self._served)]:
-            try:
+            with contextlib.suppress(zenoh.ZError):  # the session may already be gone
                 entity.undeclare()
-            except zenoh.ZError:
-                pass  # the session may already be gone
         self.session.close()
 
     def __enter__(self) -> Bus:

@@ -112,11 +112,11 @@ def _decode_array(raw: Any, path: str, meta: typing.Mapping[str, Any]) -> np.nda
     want_dtype, want_shape = _array_spec(meta)
     if want_dtype is not None and np.dtype(dtype) != np.dtype(want_dtype):
         raise DecodeError(f"dtype {dtype} where {np.dtype(want_dtype).str} is required", field=path)
-    if want_shape is not None:
-        if len(shape) != len(want_shape) or any(
-            w is not None and w != s for w, s in zip(want_shape, shape, strict=False)
-        ):
-            raise DecodeError(f"shape {shape} does not match {list(want_shape)}", field=path)
+    if want_shape is not None and (
+        len(shape) != len(want_shape)
+        or any(w is not None and w != s for w, s in zip(want_shape, shape, strict=False))
+    ):
+        raise DecodeError(f"shape {shape} does not match {list(want_shape)}", field=path)
     nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
     if nbytes != len(data) or nbytes > _MAX_ARRAY_BYTES:
         raise DecodeError(f"{len(data)} bytes of data for shape {shape} {dtype}", field=path)
@@ -162,7 +162,10 @@ def _decode(raw: Any, tp: Any, path: str, meta: typing.Mapping[str, Any]) -> Any
             return tuple(_decode(v, args[0], f"{path}[{i}]", {}) for i, v in enumerate(raw))
         if len(raw) != len(args):
             raise DecodeError(f"expected {len(args)} items, got {len(raw)}", field=path)
-        return tuple(_decode(v, a, f"{path}[{i}]", {}) for i, (v, a) in enumerate(zip(raw, args)))
+        return tuple(
+            _decode(v, a, f"{path}[{i}]", {})
+            for i, (v, a) in enumerate(zip(raw, args, strict=True))
+        )
     if origin is dict:
         kt, vt = get_args(tp)
         if not isinstance(raw, dict):

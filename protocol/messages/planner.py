@@ -155,10 +155,18 @@ class StepRecord:
 
 @message("torc.StepEvent")
 class StepEvent:
-    """Published on the events topic after every step."""
+    """Published on the events topic after every step.
+
+    Attributes:
+        episode_id: the episode.
+        record: the step.
+        snapshot_png: the step's camera image with the segmentation and object ids drawn,
+            PNG-encoded (empty when snapshots are off).
+    """
 
     episode_id: str
     record: StepRecord
+    snapshot_png: bytes
 
 
 @message("torc.EpisodeResult")

@@ -42,8 +42,9 @@ def run(service: Service, connect: str, ns: str, stop: threading.Event | None = 
     stop = stop or threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    bus = Bus.connect(connect, service.name)
+    bus = Bus.connect(connect, service.name, workers=service.workers)
     try:
+        service.on_connect(bus)
         served = bind(service, bus, ns)
         log.info("%s/%s ready on %s: %s", service.name, service.instance, connect, served)
         print(f"[{service.name}] ready (ns={ns}, pid={os.getpid()})", flush=True)

@@ -31,6 +31,7 @@ class Service:
     """Base of every service. Subclasses set `name` and list their `endpoints()`."""
 
     name: ClassVar[str] = ""
+    workers: ClassVar[int] = 1  # handler threads; >1 lets quick requests pass a long one
 
     def __init__(self, instance: str = "0") -> None:
         self.instance = instance
@@ -39,6 +40,9 @@ class Service:
     def endpoints(self) -> list[Endpoint]:
         """The service's request handlers (the runtime adds `health`)."""
         return []
+
+    def on_connect(self, client: Any) -> None:
+        """Called once with the process's bus client, for services that call others."""
 
     def health_detail(self) -> dict[str, str]:
         """Service-specific status for the health reply."""

@@ -172,7 +172,7 @@ def all_messages() -> list[object]:
         m.SetPolicyRequest(policy="random"),
         m.SetPolicyReply(policy="random", previous="oracle"),
         m.EpisodeRequest(scene="demo", policy="random", seed=0, max_picks=10, episode_id="e"),
-        m.StepEvent(episode_id="e", record=step_record()),
+        m.StepEvent(episode_id="e", record=step_record(), snapshot_png=b"\x89PNG"),
         m.EpisodeResult(
             episode_id="e",
             scene="demo",

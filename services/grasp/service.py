@@ -1,0 +1,55 @@
+"""Grasp planning as a service: scene state in, validated grasps + blocked-by relations out."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from protocol import keys as K
+from protocol import messages as m
+from services.common.service import Endpoint, Service
+from services.grasp.planner import GraspPlanner, GraspPlannerConfig
+
+
+class GraspService(Service):
+    """Wraps `GraspPlanner` for the bus."""
+
+    name = K.GRASP
+
+    def __init__(self, config: GraspPlannerConfig | None = None, instance: str = "0") -> None:
+        super().__init__(instance)
+        self.planner = GraspPlanner(config or GraspPlannerConfig())
+
+    def endpoints(self) -> list[Endpoint]:
+        return [Endpoint(K.GRASP_PLAN, m.GraspRequest, self.plan)]
+
+    def plan(self, request: m.GraspRequest) -> m.GraspPlan:
+        """Candidates, validation and blocked-by relations for every visible object."""
+        t0 = time.perf_counter()
+        points = {o.object_id: o.points_world.astype(float) for o in request.scene.objects}
+        normals = {o.object_id: o.normals_world.astype(float) for o in request.scene.objects}
+        result = self.planner.plan(points, normals, request.table_z_m, request.seed)
+        objects = []
+        for oid in sorted(result):
+            og = result[oid]
+            grasps = [
+                m.Grasp(
+                    T_world_hand=np.asarray(g.T_world_hand, dtype=float),
+                    width_m=float(g.candidate.width_m),
+                    score=float(g.candidate.score),
+                    q_rad=np.asarray(g.q_grasp_rad, dtype=float),
+                    q_pregrasp_rad=np.asarray(g.q_pregrasp_rad, dtype=float),
+                )
+                for g in og.valid
+            ]
+            objects.append(
+                m.ObjectGrasps(
+                    object_id=int(oid),
+                    grasps=grasps,
+                    n_candidates=int(og.n_candidates),
+                    rejected={k: int(v) for k, v in og.status_counts.items() if k != "valid" and v},
+                    blocked_by={int(k): float(v) for k, v in og.blocked_by.items()},
+                )
+            )
+        return m.GraspPlan(objects=objects, elapsed_s=time.perf_counter() - t0)

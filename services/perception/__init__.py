@@ -1,0 +1,1 @@
+"""Perception: segments -> per-object world-frame point clouds with normals."""

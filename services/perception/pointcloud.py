@@ -1,0 +1,136 @@
+"""Back-projection of a depth image to world-frame points with normals, per instance."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.errors import InvalidRequest
+
+
+@dataclass(frozen=True)
+class CloudConfig:
+    """Point-cloud extraction settings.
+
+    Attributes:
+        max_depth_m: returns beyond this are background [m].
+        voxel_m: voxel size of the per-object downsampling [m]; 0 keeps every pixel.
+        min_pixels_visible: an object with fewer mask pixels counts as not visible.
+        erode_px: mask erosion before back-projection, to drop mixed-depth edge pixels.
+    """
+
+    max_depth_m: float = 3.0
+    voxel_m: float = 0.004
+    min_pixels_visible: int = 30
+    erode_px: int = 1
+
+    def __post_init__(self) -> None:
+        if self.max_depth_m <= 0 or self.voxel_m < 0 or self.min_pixels_visible < 1:
+            raise InvalidRequest("CloudConfig values out of range", config=repr(self))
+
+
+def backproject(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """HxWx3 points in the camera optical frame [m] (OpenCV: x right, y down, z forward)."""
+    h, w = depth_m.shape
+    u = np.arange(w, dtype=np.float32)[None, :]
+    v = np.arange(h, dtype=np.float32)[:, None]
+    z = depth_m.astype(np.float32)
+    x = (u - K[0, 2]) / K[0, 0] * z
+    y = (v - K[1, 2]) / K[1, 1] * z
+    return np.stack([x, y, z], axis=-1)
+
+
+def organized_normals(points_cam: np.ndarray) -> np.ndarray:
+    """HxWx3 unit normals from the cross product of neighbouring points, facing the camera.
+
+    Central differences over the organized cloud; pixels without two valid neighbours
+    get a zero normal.
+    """
+    dx = np.zeros_like(points_cam)
+    dy = np.zeros_like(points_cam)
+    dx[:, 1:-1] = points_cam[:, 2:] - points_cam[:, :-2]
+    dy[1:-1, :] = points_cam[2:, :] - points_cam[:-2, :]
+    n = np.cross(dx, dy)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-12)
+    facing = np.sum(n * points_cam, axis=-1) > 0  # normal points away from the camera
+    n[facing] *= -1.0
+    return n
+
+
+def _erode(mask: np.ndarray, px: int) -> np.ndarray:
+    if px <= 0:
+        return mask
+    out = mask.copy()
+    for _ in range(px):
+        inner = out.copy()
+        inner[1:, :] &= out[:-1, :]
+        inner[:-1, :] &= out[1:, :]
+        inner[:, 1:] &= out[:, :-1]
+        inner[:, :-1] &= out[:, 1:]
+        out = inner
+    return out
+
+
+def voxel_downsample(points: np.ndarray, normals: np.ndarray, voxel_m: float):
+    """One point (the first) per occupied voxel of size `voxel_m` [m]."""
+    if voxel_m <= 0 or len(points) == 0:
+        return points, normals
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    _, keep = np.unique(cells, axis=0, return_index=True)
+    keep.sort()
+    return points[keep], normals[keep]
+
+
+@dataclass(frozen=True)
+class ObjectCloud:
+    """Points of one instance in the world frame."""
+
+    object_id: int
+    pixel_count: int
+    bbox_px: tuple[int, int, int, int]
+    points_world: np.ndarray
+    normals_world: np.ndarray
+
+
+def object_clouds(
+    depth_m: np.ndarray,
+    segmentation: np.ndarray,
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    config: CloudConfig,
+) -> list[ObjectCloud]:
+    """Per-instance world-frame clouds from one depth image and its instance labels.
+
+    Raises:
+        InvalidRequest: the depth and segmentation images differ in size.
+    """
+    if depth_m.shape != segmentation.shape:
+        raise InvalidRequest(
+            "depth and segmentation differ in size",
+            depth_shape=depth_m.shape,
+            segmentation_shape=segmentation.shape,
+        )
+    valid = (depth_m > 0) & (depth_m < config.max_depth_m)
+    pts_cam = backproject(np.where(valid, depth_m, 0.0), K)
+    nrm_cam = organized_normals(pts_cam)
+    R, t = T_world_camera[:3, :3].astype(np.float32), T_world_camera[:3, 3].astype(np.float32)
+    clouds = []
+    for oid in np.unique(segmentation):
+        if oid <= 0:
+            continue
+        mask = segmentation == oid
+        vs, us = np.nonzero(mask)
+        bbox = (int(us.min()), int(vs.min()), int(us.max()), int(vs.max()))
+        core = _erode(mask, config.erode_px) & valid
+        core &= np.linalg.norm(nrm_cam, axis=-1) > 0.5
+        if not core.any():
+            core = mask & valid
+        p = pts_cam[core] @ R.T + t
+        n = nrm_cam[core] @ R.T
+        p, n = voxel_downsample(p, n, config.voxel_m)
+        clouds.append(
+            ObjectCloud(int(oid), int(mask.sum()), bbox, p.astype(np.float32), n.astype(np.float32))
+        )
+    return clouds

@@ -1,0 +1,1 @@
+"""Task planning: the executive loop and the object-selection policies."""

@@ -1,0 +1,379 @@
+"""The executive: runs one episode of observe -> perceive -> grasps -> select -> plan -> execute.
+
+The executive calls every other service through a `client` (the bus) and asks the active
+selection policy which object to remove whenever the target itself cannot be picked.
+The active policy can change while an episode runs; the change takes effect next step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from protocol import keys as K
+from protocol import messages as m
+from protocol.errors import InvalidRequest, PlanningFailed, TorcError
+from services.planner.overlay import annotate, png_bytes
+
+
+class Client(Protocol):
+    """What the executive needs from the bus."""
+
+    def call(self, key: str, request: Any, reply_type: type, timeout_s: float) -> Any: ...
+    def publish(self, key: str, msg: Any) -> None: ...
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Per-request timeouts [s]; a service that does not answer in time ends the step."""
+
+    observe_s: float = 20.0
+    perceive_s: float = 20.0
+    grasp_s: float = 60.0
+    select_s: float = 60.0
+    pick_s: float = 90.0
+    move_s: float = 60.0
+    execute_s: float = 180.0
+    reset_s: float = 60.0
+
+
+@dataclass(frozen=True)
+class ExecutiveConfig:
+    """Executive settings.
+
+    Attributes:
+        ns: the cell's namespace.
+        default_policy: policy active at start.
+        timeouts: per-request timeouts.
+        max_choices_per_step: objects tried per step when motion planning fails for a choice.
+        snapshots: attach an annotated camera image to every step event.
+    """
+
+    ns: str = "cell0"
+    default_policy: str = "random"
+    timeouts: Timeouts = field(default_factory=Timeouts)
+    max_choices_per_step: int = 3
+    snapshots: bool = True
+
+
+class StepFailed(Exception):
+    """A step that cannot go on; carries the episode end reason."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(detail)
+        self.detail = detail
+
+
+class Executive:
+    """Runs episodes against the services of one cell."""
+
+    def __init__(self, config: ExecutiveConfig, client: Client) -> None:
+        self.config = config
+        self.client = client
+        self.keys = K.Keys(config.ns)
+        self._policy = config.default_policy
+        self._lock = threading.Lock()
+
+    @property
+    def policy(self) -> str:
+        with self._lock:
+            return self._policy
+
+    def set_policy(self, name: str) -> str:
+        """Make `name` the active policy from the next step on; returns the previous one."""
+        K.check_name(name, "policy name")
+        with self._lock:
+            previous, self._policy = self._policy, name
+        return previous
+
+    def _call(self, times: dict[str, float], service: str, key: str, req, rep, timeout_s):
+        t0 = time.perf_counter()
+        try:
+            return self.client.call(key, req, rep, timeout_s)
+        finally:
+            times[service] = times.get(service, 0.0) + time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ episode
+
+    def run(
+        self, request: m.EpisodeRequest, on_step: Callable[[m.StepEvent], None] | None = None
+    ) -> m.EpisodeResult:
+        """Run one episode to its end; never raises for a failing service (ends with a reason)."""
+        if request.max_picks < 1:
+            raise InvalidRequest("max_picks must be >= 1", max_picks=request.max_picks)
+        if request.policy:
+            self.set_policy(request.policy)
+        t_start = time.perf_counter()
+        to = self.config.timeouts
+        info = self.client.call(
+            self.keys.endpoint(K.SIM, K.SIM_RESET),
+            m.ResetRequest(scene=request.scene, seed=request.seed),
+            m.EpisodeInfo,
+            to.reset_s,
+        )
+        state = _Episode(request=request, info=info)
+        reason, detail = "pick_budget_spent", f"{request.max_picks} picks made"
+        while state.picks < request.max_picks:
+            try:
+                record, snapshot = self._step(state)
+            except StepFailed as exc:
+                reason, detail = "step_failed", exc.detail
+                break
+            except _EpisodeOver as over:
+                reason, detail = over.reason, over.detail
+                if over.record is not None:
+                    state.steps.append(over.record)
+                    self._emit(request, over.record, over.snapshot, on_step)
+                break
+            state.steps.append(record)
+            self._emit(request, record, snapshot, on_step)
+            if record.outcome == "picked_target":
+                reason, detail = "target_picked", f"target picked after {state.picks} picks"
+                break
+        return m.EpisodeResult(
+            episode_id=request.episode_id,
+            scene=info.scene,
+            policy=self.policy,
+            success=reason == "target_picked",
+            reason=reason,
+            detail=detail,
+            picks=state.picks,
+            drops=len(state.dropped),
+            steps=state.steps,
+            total_s=time.perf_counter() - t_start,
+        )
+
+    def _emit(self, request, record, snapshot: bytes, on_step) -> None:
+        event = m.StepEvent(episode_id=request.episode_id, record=record, snapshot_png=snapshot)
+        self.client.publish(self.keys.events(), event)
+        if on_step is not None:
+            on_step(event)
+
+    def _step(self, st: _Episode) -> tuple[m.StepRecord, bytes]:
+        to, keys, times = self.config.timeouts, self.keys, {}
+        t0 = time.perf_counter()
+        step, info = len(st.steps), st.info
+        try:
+            obs = self._call(
+                times,
+                K.SIM,
+                keys.endpoint(K.SIM, K.SIM_OBSERVE),
+                m.ObserveRequest(),
+                m.Observation,
+                to.observe_s,
+            )
+            scene = self._call(
+                times,
+                K.PERCEPTION,
+                keys.endpoint(K.PERCEPTION, K.PERCEIVE),
+                m.PerceiveRequest(observation=obs, target_id=info.target_id),
+                m.SceneState,
+                to.perceive_s,
+            )
+            plan = self._call(
+                times,
+                K.GRASP,
+                keys.endpoint(K.GRASP, K.GRASP_PLAN),
+                m.GraspRequest(
+                    scene=scene, table_z_m=info.table_z_m, seed=st.request.seed * 1000 + step
+                ),
+                m.GraspPlan,
+                to.grasp_s,
+            )
+        except TorcError as exc:
+            raise StepFailed(f"step {step}: sensing or grasp planning failed: {exc}") from exc
+        policy = self.policy
+        excluded: set[int] = set()
+        failures: list[str] = []
+        for _ in range(self.config.max_choices_per_step):
+            choice, rationale = self._choose(st, scene, plan, excluded, policy, times)
+            grasps = plan.for_object(choice).grasps
+            try:
+                pick = self._call(
+                    times,
+                    K.MOTION,
+                    keys.endpoint(K.MOTION, K.MOTION_PICK),
+                    m.PickRequest(
+                        object_id=choice,
+                        grasps=grasps,
+                        scene=scene,
+                        start_q_rad=obs.arm_q_rad,
+                        table_z_m=info.table_z_m,
+                        bin=info.bin,
+                    ),
+                    m.PickPlan,
+                    to.pick_s,
+                )
+                break
+            except PlanningFailed as exc:
+                failures.append(f"object {choice}: {exc.message}")
+                excluded.add(choice)
+            except TorcError as exc:
+                raise StepFailed(f"step {step}: motion planning failed: {exc}") from exc
+        else:
+            raise StepFailed(f"step {step}: no chosen object could be planned: {failures}")
+        snapshot = self._snapshot(obs, scene, info, choice, step, policy)
+        result = self._execute(times, pick.segments, choice, step)
+        record = self._record(
+            st,
+            step,
+            policy,
+            choice,
+            grasps[pick.grasp_index],
+            result,
+            rationale,
+            scene.target_visible,
+            times,
+            t0,
+        )
+        if record.outcome != "picked_target":
+            self._return_to_observe(times, st, result, scene, step)
+        record = _with_times(record, times, time.perf_counter() - t0)
+        return record, snapshot
+
+    def _choose(self, st, scene, plan, excluded, policy, times) -> tuple[int, str]:
+        info = st.info
+        target = plan.for_object(info.target_id)
+        if target is not None and target.grasps and info.target_id not in excluded:
+            return info.target_id, "the target has a valid grasp"
+        graspable = [g for g in plan.objects if g.grasps and g.object_id not in excluded]
+        candidates = [
+            m.Candidate(
+                object_id=g.object_id,
+                name=info.object_names.get(g.object_id, ""),
+                best_score=g.grasps[0].score,
+                n_grasps=len(g.grasps),
+                pixel_count=scene.object(g.object_id).pixel_count,
+            )
+            for g in graspable
+            if g.object_id != info.target_id
+        ]
+        if not candidates:
+            raise _EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
+        request = m.SelectRequest(
+            episode_id=st.request.episode_id,
+            step=len(st.steps),
+            target_id=info.target_id,
+            target_description=info.target_description,
+            target_visible=scene.target_visible,
+            candidates=candidates,
+            visible_ids=[o.object_id for o in scene.objects],
+            blocked_by=[
+                m.BlockedBy(blocked=g.object_id, blocker=b, weight=w)
+                for g in plan.objects
+                for b, w in sorted(g.blocked_by.items())
+            ],
+            seed=st.request.seed,
+        )
+        try:
+            reply = self._call(
+                times,
+                "policy",
+                self.keys.policy_select(policy),
+                request,
+                m.SelectReply,
+                self.config.timeouts.select_s,
+            )
+        except TorcError as exc:
+            raise StepFailed(f"policy {policy!r} did not choose: {exc}") from exc
+        return reply.object_id, reply.rationale
+
+    def _execute(self, times, segments, object_id: int, step: int) -> m.ExecutionResult:
+        try:
+            return self._call(
+                times,
+                K.SIM,
+                self.keys.endpoint(K.SIM, K.SIM_EXECUTE),
+                m.ExecuteRequest(segments=segments, expected_object_id=object_id),
+                m.ExecutionResult,
+                self.config.timeouts.execute_s,
+            )
+        except TorcError as exc:
+            raise StepFailed(f"step {step}: execution failed: {exc}") from exc
+
+    def _return_to_observe(self, times, st: _Episode, result, scene, step: int) -> None:
+        """Move the arm out of the camera's view (the observe pose) for the next step."""
+        info = st.info
+        try:
+            move = self._call(
+                times,
+                K.MOTION,
+                self.keys.endpoint(K.MOTION, K.MOTION_MOVE),
+                m.MoveRequest(
+                    start_q_rad=result.final_q_rad,
+                    goal_q_rad=info.observe_q_rad,
+                    scene=scene,
+                    table_z_m=info.table_z_m,
+                    bin=info.bin,
+                ),
+                m.MovePlan,
+                self.config.timeouts.move_s,
+            )
+        except TorcError as exc:
+            raise StepFailed(f"step {step}: no way back to the observe pose: {exc}") from exc
+        back = self._execute(times, [move.segment], 0, step)
+        if back.reason:
+            raise StepFailed(f"step {step}: moving to the observe pose failed: {back.reason}")
+
+    def _record(self, st, step, policy, choice, grasp, result, rationale, visible, times, t0):
+        info = st.info
+        target = info.target_id
+        st.picks += 1
+        st.dropped |= {i for i in result.dropped_ids if i != target}
+        name = info.object_names.get(choice, "")
+        if target in result.dropped_ids:
+            raise _EpisodeOver("step_failed", "the target fell off the table")
+        if choice in result.in_bin_ids:
+            outcome = "picked_target" if choice == target else "picked"
+        elif result.held_object_id == 0:
+            outcome = "grasp_missed"
+        elif result.reason:
+            outcome = "failed"
+        else:
+            outcome = "dropped"
+        detail = result.reason or rationale
+        return m.StepRecord(
+            step=step,
+            policy=policy if choice != target else "target",
+            object_id=choice,
+            object_name=name,
+            grasp_score=grasp.score,
+            outcome=outcome,
+            detail=detail,
+            picks=st.picks,
+            drops=len(st.dropped),
+            target_visible=visible,
+            service_s=dict(times),
+            step_s=time.perf_counter() - t0,
+        )
+
+    def _snapshot(self, obs, scene, info, choice: int, step: int, policy: str) -> bytes:
+        if not self.config.snapshots:
+            return b""
+        title = f"step {step}  policy {policy}  pick {choice} ({info.object_names.get(choice)})"
+        return png_bytes(annotate(obs.rgb, scene.labels, info.target_id, choice, title))
+
+
+def _with_times(record: m.StepRecord, times: dict[str, float], step_s: float) -> m.StepRecord:
+    return dataclasses.replace(record, service_s=dict(times), step_s=step_s)
+
+
+@dataclass
+class _Episode:
+    request: m.EpisodeRequest
+    info: m.EpisodeInfo
+    picks: int = 0
+    dropped: set[int] = field(default_factory=set)
+    steps: list[m.StepRecord] = field(default_factory=list)
+
+
+class _EpisodeOver(Exception):
+    """The episode ends here (not an error of the executive)."""
+
+    def __init__(self, reason: str, detail: str, record=None, snapshot: bytes = b"") -> None:
+        super().__init__(detail)
+        self.reason, self.detail, self.record, self.snapshot = reason, detail, record, snapshot

@@ -1,0 +1,54 @@
+"""Step pictures: the camera image with the segmentation overlaid and object ids drawn."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def _colour(object_id: int) -> tuple[int, int, int]:
+    rng = np.random.default_rng(object_id * 7919)
+    return tuple(int(c) for c in rng.integers(60, 255, 3))
+
+
+def annotate(
+    rgb: np.ndarray,
+    labels: np.ndarray,
+    target_id: int,
+    chosen_id: int = 0,
+    title: str = "",
+    alpha: float = 0.45,
+) -> np.ndarray:
+    """RGB image with each instance tinted, outlined and labelled with its id.
+
+    The target is labelled ``T<id>``; the chosen object gets a thick white outline.
+    """
+    out = rgb.astype(np.float32).copy()
+    ids = [int(i) for i in np.unique(labels) if i > 0]
+    for oid in ids:
+        mask = labels == oid
+        out[mask] = (1 - alpha) * out[mask] + alpha * np.array(_colour(oid), np.float32)
+    img = np.ascontiguousarray(out.clip(0, 255).astype(np.uint8))
+    for oid in ids:
+        mask = (labels == oid).astype(np.uint8)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        thick = 3 if oid == chosen_id else 1
+        colour = (255, 255, 255) if oid == chosen_id else _colour(oid)
+        cv2.drawContours(img, contours, -1, colour, thick)
+        vs, us = np.nonzero(mask)
+        text = f"T{oid}" if oid == target_id else str(oid)
+        org = (int(us.mean()) - 8, int(vs.mean()) + 6)
+        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 4, cv2.LINE_AA)
+        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    if title:
+        cv2.rectangle(img, (0, 0), (img.shape[1], 26), (0, 0, 0), -1)
+        cv2.putText(img, title, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1)
+    return img
+
+
+def png_bytes(rgb: np.ndarray) -> bytes:
+    """PNG encoding of an RGB uint8 image."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return buf.tobytes()

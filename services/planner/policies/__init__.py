@@ -1,0 +1,1 @@
+"""Selection policies; each runs as its own service on ``torc/<ns>/policy/<name>/select``."""

@@ -1,0 +1,41 @@
+"""Base of a selection policy service: validates the request and the policy's choice."""
+
+from __future__ import annotations
+
+from protocol import keys as K
+from protocol import messages as m
+from protocol.errors import InvalidRequest, TorcError
+from services.common.service import Endpoint, Service
+
+
+class PolicyService(Service):
+    """A policy answers `select` with one of the request's candidates.
+
+    Subclasses set `policy` and implement `choose`.
+    """
+
+    policy: str = ""
+
+    def __init__(self, instance: str = "0") -> None:
+        super().__init__(instance)
+        self.name = K.policy_service(self.policy)
+
+    def endpoints(self) -> list[Endpoint]:
+        return [Endpoint(K.POLICY_SELECT, m.SelectRequest, self.select)]
+
+    def choose(self, request: m.SelectRequest) -> tuple[int, str]:
+        """(object id, rationale) for a request with at least one candidate."""
+        raise NotImplementedError
+
+    def select(self, request: m.SelectRequest) -> m.SelectReply:
+        """Choose the next object to remove."""
+        if not request.candidates:
+            raise InvalidRequest("no candidates to choose from", step=request.step)
+        object_id, rationale = self.choose(request)
+        valid = sorted(c.object_id for c in request.candidates)
+        if object_id not in valid:
+            raise TorcError(
+                f"policy {self.policy!r} chose object {object_id}, not a candidate",
+                candidates=valid,
+            )
+        return m.SelectReply(object_id=object_id, policy=self.policy, rationale=rationale)

@@ -1,0 +1,141 @@
+"""The simulator as a service: observe, execute, reset and describe the episode."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from protocol import keys as K
+from protocol import messages as m
+from protocol.errors import NotFound
+from services.common.service import Endpoint, Service
+from services.robot import load_robot
+from services.sim.scene import Scene, load_scene
+from services.sim.simulator import OBSERVE_Q, Simulator, TrajectorySegment
+
+SCENE_DIR = Path(__file__).resolve().parents[2] / "data" / "scenes"
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator service settings.
+
+    Attributes:
+        scene: scene name (a file `<scene_dir>/<name>.json`) or a path to a scene file.
+        scene_dir: where scene names are looked up.
+        width_px: camera image width [px].
+        height_px: camera image height [px].
+    """
+
+    scene: str = "demo"
+    scene_dir: Path = SCENE_DIR
+    width_px: int = 640
+    height_px: int = 480
+
+
+def resolve_scene(name: str, scene_dir: Path) -> Path:
+    """Path of scene `name`: an existing file path, or `<scene_dir>/<name>.json`."""
+    path = Path(name)
+    if path.suffix == ".json" and path.is_file():
+        return path
+    candidate = scene_dir / f"{name}.json"
+    if candidate.is_file():
+        return candidate
+    known = sorted(p.stem for p in scene_dir.glob("*.json"))
+    raise NotFound(f"no scene {name!r}", scene_dir=str(scene_dir), known=known[:20])
+
+
+class SimService(Service):
+    """MuJoCo world of one scene, driven over the bus."""
+
+    name = K.SIM
+
+    def __init__(self, config: SimConfig, instance: str = "0") -> None:
+        super().__init__(instance)
+        self.config = config
+        self.robot = load_robot()
+        self._load(config.scene)
+
+    def _load(self, scene: str) -> None:
+        self.scene: Scene = load_scene(resolve_scene(scene, self.config.scene_dir))
+        self.sim = Simulator(self.scene, self.robot, self.config.width_px, self.config.height_px)
+        self.sim.reset(OBSERVE_Q)
+
+    def endpoints(self) -> list[Endpoint]:
+        return [
+            Endpoint(K.SIM_OBSERVE, m.ObserveRequest, self.observe),
+            Endpoint(K.SIM_EXECUTE, m.ExecuteRequest, self.execute),
+            Endpoint(K.SIM_RESET, m.ResetRequest, self.reset),
+            Endpoint(K.SIM_EPISODE, m.EpisodeInfoRequest, self.episode_info),
+        ]
+
+    def health_detail(self) -> dict[str, str]:
+        return {"scene": self.scene.name, "sim_time_s": f"{self.sim.data.time:.2f}"}
+
+    def reset(self, request: m.ResetRequest) -> m.EpisodeInfo:
+        """Reload the scene (or another) with the arm at the observe pose."""
+        if request.scene and request.scene != self.scene.name:
+            self._load(request.scene)
+        else:
+            self.sim.reset(OBSERVE_Q)
+        return self.episode_info(m.EpisodeInfoRequest())
+
+    def episode_info(self, _request: m.EpisodeInfoRequest) -> m.EpisodeInfo:
+        """The loaded scene, its target and the fixed geometry planners need."""
+        s = self.scene
+        b = s.bin
+        return m.EpisodeInfo(
+            scene=s.name,
+            target_id=s.target.object_id,
+            target_description=s.target.description,
+            object_names={o.id: o.name for o in s.objects},
+            table_z_m=float(s.table.center_m[2]),
+            bin=m.BinSpec(
+                center_m=(float(b.center_m[0]), float(b.center_m[1]), float(b.floor_z_m)),
+                inner_size_m=(float(b.inner_size_m[0]), float(b.inner_size_m[1])),
+                wall_height_m=float(b.wall_height_m),
+            ),
+            observe_q_rad=np.asarray(OBSERVE_Q, dtype=float),
+        )
+
+    def observe(self, _request: m.ObserveRequest) -> m.Observation:
+        """Render RGB, depth and ground-truth segmentation and read the joint state."""
+        f = self.sim.render()
+        h, w = f.depth_m.shape
+        return m.Observation(
+            stamp_s=float(f.time_s),
+            rgb=f.rgb,
+            depth_m=f.depth_m.astype(np.float32),
+            segmentation=f.segmentation.astype(np.int32),
+            camera=m.CameraInfo(
+                K=f.K.astype(float),
+                T_world_camera=f.T_world_camera.astype(float),
+                width_px=w,
+                height_px=h,
+            ),
+            arm_q_rad=self.sim.arm_q().astype(float),
+            gripper_width_m=float(self.sim.gripper_width_m()),
+        )
+
+    def execute(self, request: m.ExecuteRequest) -> m.ExecutionResult:
+        """Run the trajectories on the physics and report what ended where."""
+        t0, sim_t0 = time.perf_counter(), self.sim.data.time
+        segments = [
+            TrajectorySegment(times_s=s.times_s, q_rad=s.q_rad, gripper_after=s.gripper_after)
+            for s in request.segments
+        ]
+        out = self.sim.execute(segments)
+        held = out.grasped_after_close if out.grasped_after_close is not None else 0
+        return m.ExecutionResult(
+            held_object_id=int(held),
+            in_bin_ids=[int(i) for i in out.in_bin_ids],
+            dropped_ids=[int(i) for i in out.dropped_ids],
+            final_q_rad=np.asarray(out.final_q_rad, dtype=float),
+            max_tracking_error_rad=float(out.tracking_error_max_rad),
+            elapsed_s=time.perf_counter() - t0,
+            sim_time_s=float(self.sim.data.time - sim_t0),
+            reason=out.reason,
+        )

@@ -1,0 +1,67 @@
+"""Tests of OMPL joint-space planning (services/motion/global_planner.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from protocol.errors import InvalidRequest, PlanningFailed
+from services.motion.global_planner import GlobalPlanner, GlobalPlannerConfig
+from services.motion.timing import densify
+from services.robot.collision import CollisionScene, RobotCollision
+from services.robot.model import load_robot
+
+MARGIN_M = 0.02
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = load_robot()
+    collision = RobotCollision(robot)
+    planner = GlobalPlanner(robot, collision, GlobalPlannerConfig(time_limit_s=5.0))
+    home = np.array(robot.spec.home_q)
+    start, goal = home.copy(), home.copy()
+    start[0], goal[0] = 1.3, -1.3  # hand swings from +y to -y through the x-z plane
+    xs, zs = np.meshgrid(np.arange(0.2, 0.7, 0.01), np.arange(0.2, 0.75, 0.01))
+    wall = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1)  # in y = 0
+    tree = cKDTree(wall)
+    scene = CollisionScene(tree=tree, margin_m=MARGIN_M)
+    return robot, collision, planner, start, goal, tree, scene
+
+
+def test_wall_forces_detour_with_clearance(setup):
+    """A path around a wall of points keeps every interpolated state beyond the margin."""
+    _, collision, planner, start, goal, tree, scene = setup
+    straight = densify(np.stack([start, goal]), 0.01)
+    assert min(collision.clearance_to_points(q, tree) for q in straight) < 0.0
+    path = planner.plan(start, goal, scene)
+    assert np.allclose(path.q_rad[0], start) and np.allclose(path.q_rad[-1], goal)
+    assert np.max(np.abs(np.diff(path.q_rad, axis=0))) <= 0.05 + 1e-9
+    dense = densify(path.q_rad, 0.005)
+    clearance = np.array([collision.clearance_to_points(q, tree) for q in dense])
+    assert clearance.min() > MARGIN_M - 0.005  # OMPL checks every 0.01 rad; 5 mm slack
+    assert all(collision.is_valid(q, scene) for q in path.q_rad)
+
+
+def test_goal_in_collision_raises_with_evidence(setup):
+    """A goal inside the wall raises PlanningFailed naming the goal and its clearance."""
+    _, _, planner, start, _, _, scene = setup
+    blocked = start.copy()
+    blocked[0] = 0.0  # hand in the wall plane
+    with pytest.raises(PlanningFailed) as info:
+        planner.plan(start, blocked, scene)
+    evidence = info.value.evidence
+    assert evidence["start_valid"] is True and evidence["goal_valid"] is False
+    assert evidence["goal_clearance_m"]["points_m"] < MARGIN_M
+    assert evidence["time_s"] == 0.0
+
+
+def test_out_of_limits_start_is_invalid_request(setup):
+    """A start beyond a joint limit is rejected before planning, naming the joint."""
+    _, _, planner, start, goal, _, scene = setup
+    bad = start.copy()
+    bad[3] = 0.5  # joint 4 upper limit is -0.0698 rad
+    with pytest.raises(InvalidRequest) as info:
+        planner.plan(bad, goal, scene)
+    assert info.value.evidence["joints"] == [3]

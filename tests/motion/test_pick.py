@@ -1,0 +1,129 @@
+"""Tests of full pick plans (services/motion/pick.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from protocol.errors import NotFound, PlanningFailed
+from services.motion.pick import PickConfig, PickPlanner
+from services.robot.collision import CollisionScene
+from services.robot.kinematics import fk_hand, seeds_toward, solve_ik_multi
+from services.robot.model import load_robot
+
+BIN = ([0.35, -0.62, 0.0], [0.30, 0.26], 0.10)  # inner floor centre, inner size, wall [m]
+HAND_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def _box_surface(centre, size, n: int, rng: np.random.Generator) -> np.ndarray:
+    """`n` points on the top and four sides of an axis-aligned box [m] (camera-like cloud)."""
+    size = np.asarray(size, float)
+    points = rng.uniform(-0.5, 0.5, (n, 3)) * size
+    face = rng.integers(0, 5, n)
+    for f, (axis, sign) in enumerate([(0, 1), (0, -1), (1, 1), (1, -1), (2, 1)]):
+        points[face == f, axis] = sign * size[axis] / 2
+    return points + np.asarray(centre, float)
+
+
+def cluttered_scene(n_per_object: int = 2000, seed: int = 0) -> dict[int, np.ndarray]:
+    """Six boxes on the table; object 0 is a 5 x 5 x 6 cm box centred at (0.5, 0, 0.03)."""
+    rng = np.random.default_rng(seed)
+    boxes = [
+        ((0.50, 0.00, 0.03), (0.05, 0.05, 0.06)),
+        ((0.50, 0.18, 0.04), (0.06, 0.08, 0.08)),
+        ((0.65, -0.15, 0.05), (0.08, 0.06, 0.10)),
+        ((0.70, 0.12, 0.03), (0.07, 0.07, 0.06)),
+        ((0.38, -0.20, 0.04), (0.05, 0.09, 0.08)),
+        ((0.80, -0.05, 0.06), (0.06, 0.06, 0.12)),
+    ]
+    return {i: _box_surface(c, s, n_per_object, rng) for i, (c, s) in enumerate(boxes)}
+
+
+def top_down_grasp(robot, tcp_xyz, pregrasp_m: float = 0.10):
+    """(T_world_hand, q_grasp, q_pregrasp, width_m) with the TCP at `tcp_xyz` [m]."""
+    T = np.eye(4)
+    T[:3, :3] = HAND_DOWN
+    T[:3, 3] = np.asarray(tcp_xyz) + [0.0, 0.0, robot.spec.hand.tcp_offset_m]
+    q = solve_ik_multi(robot, T, seeds_toward(robot, T[:3, 3]))
+    T_pre = T.copy()
+    T_pre[2, 3] += pregrasp_m
+    q_pre = solve_ik_multi(robot, T_pre, [q])
+    return T, q, q_pre, 0.08
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = load_robot()
+    planner = PickPlanner(robot, PickConfig())
+    return robot, planner, np.array(robot.spec.home_q), cluttered_scene()
+
+
+def test_full_pick_is_continuous_and_ends_over_bin(setup):
+    """Four segments, continuous joints, gripper commands in order, hand above the bin."""
+    robot, planner, home, points = setup
+    grasp = top_down_grasp(robot, [0.5, 0.0, 0.03])
+    plan = planner.plan(home, [grasp], 0, points, 0.0, BIN)
+    names = [s.name for s in plan.segments]
+    assert names == ["approach", "grasp", "extraction", "deposition"]
+    assert [s.gripper_after for s in plan.segments] == ["open", "close", "none", "open"]
+    assert np.allclose(plan.segments[0].q_rad[0], home)
+    assert np.allclose(plan.segments[0].q_rad[-1], grasp[2])
+    for before, after in zip(plan.segments[:-1], plan.segments[1:], strict=True):
+        assert np.allclose(before.q_rad[-1], after.q_rad[0], atol=1e-9)
+    for segment in plan.segments:
+        assert segment.times_s.shape == (len(segment.q_rad),) and segment.times_s[0] == 0.0
+        assert np.max(np.abs(np.diff(segment.q_rad, axis=0))) <= 0.05 + 1e-9
+        assert segment.planning_time_s > 0.0
+    T_grasp_end = fk_hand(robot, plan.segments[1].q_rad[-1])
+    assert np.linalg.norm(T_grasp_end[:3, 3] - grasp[0][:3, 3]) < 2e-3
+    T_lift_end = fk_hand(robot, plan.segments[2].q_rad[-1])
+    assert T_lift_end[2, 3] - T_grasp_end[2, 3] == pytest.approx(0.15, abs=2e-3)
+    T_place = fk_hand(robot, plan.segments[3].q_rad[-1])
+    assert np.all(np.abs(T_place[:2, 3] - np.array(BIN[0][:2])) < np.array(BIN[1]) / 2)
+    assert T_place[2, 3] > BIN[2] + 0.10  # hand above the walls, object hanging below
+    assert T_place[2, 2] < -0.99  # pointing down
+    assert plan.grasp_index == 0 and plan.failed_grasps == ()
+
+
+def test_approach_clears_every_point(setup):
+    """Every approach waypoint keeps the configured margin from all points, target included."""
+    robot, planner, home, points = setup
+    plan = planner.plan(home, [top_down_grasp(robot, [0.5, 0.0, 0.03])], 0, points, 0.0, BIN)
+    scene = CollisionScene(tree=cKDTree(np.concatenate(list(points.values()))),
+                           margin_m=planner.config.margin_m)  # fmt: skip
+    assert all(planner.collision.is_valid(q, scene) for q in plan.segments[0].q_rad)
+
+
+def test_failing_grasp_is_skipped_and_reported(setup):
+    """A grasp inside a neighbour is rejected with its reason, and the next grasp is used."""
+    robot, planner, home, points = setup
+    blocked = top_down_grasp(robot, [0.50, 0.18, 0.04])  # pre-grasp inside object 1's cloud
+    blocked = (blocked[0], blocked[1], blocked[1], blocked[3])
+    good = top_down_grasp(robot, [0.5, 0.0, 0.03])
+    plan = planner.plan(home, [blocked, good], 0, points, 0.0, BIN)
+    assert plan.grasp_index == 1
+    assert len(plan.failed_grasps) == 1 and "approach" in plan.failed_grasps[0]
+    with pytest.raises(PlanningFailed) as info:
+        planner.plan(home, [blocked, blocked], 0, points, 0.0, BIN)
+    failures = info.value.evidence["failures"]
+    assert len(failures) == 2 and all("goal configuration is in collision" in f for f in failures)
+
+
+def test_unknown_object_is_not_found(setup):
+    """Asking to pick an object without points raises NotFound listing the known ids."""
+    robot, planner, home, points = setup
+    with pytest.raises(NotFound) as info:
+        planner.plan(home, [top_down_grasp(robot, [0.5, 0.0, 0.03])], 42, points, 0.0, BIN)
+    assert info.value.evidence["known"] == sorted(points)
+
+
+def test_plan_to_named_pose(setup):
+    """plan_to returns one timed move from the start to the goal configuration."""
+    _robot, planner, home, points = setup
+    goal = home.copy()
+    goal[0] = -0.8
+    segment = planner.plan_to(home, goal, points, 0.0, BIN)
+    assert segment.name == "move" and segment.gripper_after == "none"
+    assert np.allclose(segment.q_rad[0], home) and np.allclose(segment.q_rad[-1], goal)
+    assert segment.times_s[-1] > 0.0
