@@ -156,7 +156,7 @@ class Bus:
             try:
                 self._answer(served, query)
             finally:
-                del query  # dropping the query sends the final reply marker
+                query.drop()  # sends the final-reply marker now, not at garbage collection
 
     def _answer(self, served: _Served, query: zenoh.Query) -> None:
         try:
@@ -165,7 +165,7 @@ class Bus:
                 raise DecodeError("query carries no payload", field="<root>")
             request = codec.decode(payload.to_bytes(), served.request_type)
             reply = served.handler(request)
-            query.reply(served.key, codec.encode(reply), **RELIABLE)
+            query.reply(served.key, codec.encode(reply))  # QoS follows the query (RELIABLE)
         except Exception as exc:  # the service must survive any request
             if not isinstance(exc, TorcError):
                 log.exception("handler for %s raised", served.key)

@@ -1,1 +1,1 @@
-"""torc services: one sub-package per process (sim, perception, grasp, planner, motion, vlm_gateway)."""
+"""torc services: one sub-package per process (sim, perception, grasp, motion, planner, ...)."""

@@ -31,6 +31,8 @@ from protocol.messages.scene import (
     PerceiveRequest,
     ResetRequest,
     SceneState,
+    SimState,
+    SimStateRequest,
 )
 from protocol.messages.sensing import CameraInfo, Observation, ObserveRequest
 
@@ -66,6 +68,8 @@ __all__ = [
     "SelectRequest",
     "SetPolicyReply",
     "SetPolicyRequest",
+    "SimState",
+    "SimStateRequest",
     "StepEvent",
     "StepRecord",
     "TrajectorySegment",

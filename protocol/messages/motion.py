@@ -10,7 +10,7 @@ from protocol.codec import array, message, struct
 from protocol.messages.grasp import Grasp
 from protocol.messages.scene import BinSpec, SceneState
 
-SegmentName = Literal["approach", "grasp", "extraction", "deposition", "move"]
+SegmentName = Literal["approach", "grasp", "extraction", "deposition", "retreat", "move"]
 GripperCommand = Literal["none", "open", "close"]
 
 
@@ -64,12 +64,13 @@ class PickRequest:
 
 @message("torc.PickPlan")
 class PickPlan:
-    """A collision-checked pick: approach, grasp, extraction, deposition.
+    """A collision-checked pick: approach, grasp, extraction, deposition, then the retreat
+    of the open hand out of the bin.
 
     Attributes:
         object_id: the object picked.
         grasp_index: index in the request's grasps of the grasp that worked.
-        segments: the four segments, in execution order.
+        segments: the segments, in execution order.
         failures: one line per grasp tried before, saying which motion failed.
         elapsed_s: total planning time [s].
     """

@@ -121,3 +121,25 @@ class SceneState:
     def object(self, object_id: int) -> ObjectSegment | None:
         """The segment with `object_id`, or None when it is not visible."""
         return next((o for o in self.objects if o.object_id == object_id), None)
+
+
+@message("torc.SimStateRequest")
+class SimStateRequest:
+    """Ask the simulator for privileged ground truth (tests, ORACLE, metrics; never policies)."""
+
+
+@message("torc.SimState")
+class SimState:
+    """Privileged simulator state.
+
+    Attributes:
+        object_positions_m: object id -> world position of its base frame [m].
+        in_bin_ids: objects resting in the bin.
+        dropped_ids: objects off the table and outside the bin.
+        sim_time_s: simulated time since the last reset [s].
+    """
+
+    object_positions_m: dict[int, tuple[float, float, float]]
+    in_bin_ids: list[int]
+    dropped_ids: list[int]
+    sim_time_s: float

@@ -47,6 +47,7 @@ class PickConfig:
         lift_height_m: extraction lift along world z [m].
         place_height_m: hand height above the bin floor at the place pose [m].
         place_clearance_m: attached object's bottom above the bin walls at the place [m].
+        release_height_m: attached object's bottom above the bin floor at release [m].
         bin_point_spacing_m: sampling of the bin surfaces as obstacle points [m].
         contact_m: neighbour points this close to the target [m] and not above its top
             count as side contact and are ignored during the lift (which separates them).
@@ -68,6 +69,7 @@ class PickConfig:
     lift_height_m: float = 0.15  # extraction lift (motion brief)
     place_height_m: float = 0.25  # hand over the bin floor (motion brief)
     place_clearance_m: float = 0.03  # object bottom over the bin walls
+    release_height_m: float = 0.03  # object bottom over the bin floor (or contents) at release
     bin_point_spacing_m: float = 0.01  # below 2 x the thinnest capsule radius (1.5 cm)
     contact_m: float = 0.01  # touching neighbours in clutter, at cloud resolution
     planner: GlobalPlannerConfig = field(default_factory=GlobalPlannerConfig)
@@ -148,13 +150,14 @@ class PickPlanner:
         timed = time_parameterize(q_rad, self.robot.velocity_limit_rad_s, self.config.timing)
         return Segment(name, timed.times_s, timed.q_rad, gripper, time.perf_counter() - t0)
 
-    def _scene(self, points_by_id, object_id, bin_description) -> PickScene:
+    def _scene(self, points_by_id, object_id, bin_description, table_z) -> PickScene:
         return PickScene.build(
             points_by_id,
             object_id,
             bin_from_description(bin_description),
             bin_spacing_m=self.config.bin_point_spacing_m,
             contact_m=self.config.contact_m,
+            table_z_m=table_z,
         )
 
     def plan_to(
@@ -169,7 +172,7 @@ class PickPlanner:
         t0 = time.perf_counter()
         cfg = self.config
         scene = CollisionScene(
-            tree=self._scene(points_by_id, None, bin).all_tree,
+            tree=self._scene(points_by_id, None, bin, table_z).all_tree,
             margin_m=cfg.margin_m,
             table_z_m=table_z,
             table_margin_m=cfg.table_margin_m,
@@ -209,7 +212,7 @@ class PickPlanner:
         t_start = time.perf_counter()
         if not grasps:
             raise InvalidRequest("no grasps to try", object_id=object_id)
-        scene = self._scene(points_by_id, object_id, bin)
+        scene = self._scene(points_by_id, object_id, bin, table_z)
         if scene.bin_box is None:
             raise InvalidRequest("a pick needs the deposit bin", object_id=object_id)
         failures: list[str] = []
@@ -295,10 +298,43 @@ class PickPlanner:
             attached_hand_m=attached,
             attached_radius_m=cfg.attached_radius_m,
         )
-        q_place = self._place_q(lift[-1], attached, scene.bin_box, carry)
+        q_place = self._place_q(lift[-1], attached, scene, carry)
         deposit = self._global("deposition", lift[-1], q_place, carry, cfg.deposit_time_limit_s)
+        # Lower the object into the bin so that it is released just above the floor
+        # (dropped from above the walls, a tall object topples out of the bin).
+        lower_m = self._lowering_m(q_place, attached, scene.bin_fill_z_m)
+        # Inside the bin the table plane does not extend there; the bin's walls and floor
+        # are obstacle points of the scene, so only the table check is dropped.
+        in_bin = replace(carry, table_z_m=None)
+        if lower_m > 0.0:
+            down = self._cartesian_offset("deposition", q_place, -lower_m, in_bin)
+            deposit = np.vstack([deposit, down[1:]])
         deposit_seg = self._timed("deposition", deposit, "open", t0)
-        return approach_seg, grasp_seg, lift_seg, deposit_seg
+
+        t0 = time.perf_counter()
+        segments = [approach_seg, grasp_seg, lift_seg, deposit_seg]
+        if lower_m > 0.0:
+            retreat_scene = replace(free, tree=scene.others_tree, table_z_m=None)
+            up = self._cartesian_offset("retreat", deposit[-1], lower_m, retreat_scene)
+            segments.append(self._timed("retreat", up, "none", t0))
+        return tuple(segments)
+
+    def _lowering_m(self, q_place: np.ndarray, attached_hand_m: np.ndarray, fill_z: float) -> float:
+        """How far [m] to lower the hand from the place pose to release the object just
+        above the bin floor or the highest object already in the bin (`fill_z` [m])."""
+        hand_z = float(fk_hand(self.robot, q_place)[2, 3])
+        hang_m = float(attached_hand_m[:, 2].max()) + self.config.attached_radius_m
+        bottom_above_fill = hand_z - hang_m - fill_z
+        return max(0.0, bottom_above_fill - self.config.release_height_m)
+
+    def _cartesian_offset(self, name, start_q, up_m: float, scene) -> np.ndarray:
+        """Joint path moving the hand vertically by `up_m` [m] (negative = down)."""
+        try:
+            return self.cartesian.offset(
+                start_q, np.array([0.0, 0.0, up_m]), scene, frame="world"
+            ).q_rad
+        except PlanningFailed as exc:
+            raise PlanningFailed(f"{name}: {exc.message}", **exc.evidence) from exc
 
     def _global(self, name, start_q, goal_q, scene, time_limit_s) -> np.ndarray:
         planner = GlobalPlanner(
@@ -315,9 +351,10 @@ class PickPlanner:
         except PlanningFailed as exc:
             raise PlanningFailed(f"{name}: {exc.message}", **exc.evidence) from exc
 
-    def _place_q(self, lift_q, attached_hand_m, bin_box, scene) -> np.ndarray:
-        """A collision-free hand-down configuration above the bin centre."""
+    def _place_q(self, lift_q, attached_hand_m, pick_scene: PickScene, scene) -> np.ndarray:
+        """A collision-free hand-down configuration above the least-filled spot of the bin."""
         cfg = self.config
+        bin_box, spot = pick_scene.bin_box, pick_scene.place_xy_m
         floor_z = bin_box.centre_m[2]
         hang_m = float(attached_hand_m[:, 2].max()) + cfg.attached_radius_m
         hand_z = max(
@@ -332,7 +369,7 @@ class PickPlanner:
             c, s = np.cos(yaw), np.sin(yaw)
             T = np.eye(4)
             T[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])  # z down
-            T[:3, 3] = [bin_box.centre_m[0], bin_box.centre_m[1], hand_z]
+            T[:3, 3] = [spot[0], spot[1], hand_z]
             q = solve_ik_multi(self.robot, T, seeds)
             if q is not None and self.collision.is_valid(q, scene):
                 return q

@@ -8,7 +8,7 @@ points, all but the target, all but the target's side contacts), each as one cKD
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -74,6 +74,9 @@ class BinBox:
         return np.concatenate(walls) + np.array([cx, cy, z0])
 
 
+BIN_SPOT_MARGIN_M = 0.04  # seen points this far around a release spot count as its fill [m]
+
+
 @dataclass(frozen=True)
 class PickScene:
     """The obstacle subsets one pick request is planned against.
@@ -85,6 +88,8 @@ class PickScene:
         lift_tree: `others_tree` less the neighbour points touching the target from the
             side or below, which the vertical lift separates from it (extraction).
         bin_box: the deposit bin.
+        bin_fill_z_m: height of the highest seen point inside the bin (its floor if empty),
+            so that a deposit is released above what already lies there [m].
     """
 
     target_m: np.ndarray
@@ -92,6 +97,8 @@ class PickScene:
     others_tree: cKDTree | None
     lift_tree: cKDTree | None
     bin_box: BinBox | None
+    bin_fill_z_m: float = 0.0
+    place_xy_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @classmethod
     def build(
@@ -102,9 +109,18 @@ class PickScene:
         *,
         bin_spacing_m: float,
         contact_m: float,
+        table_z_m: float | None = None,
+        column_step_m: float = 0.01,
     ) -> PickScene:
-        """Validate the clouds and build the trees; `object_id` None means no target."""
+        """Validate the clouds and build the trees; `object_id` None means no target.
+
+        With `table_z_m`, each cloud is extended into columns down to the table: one camera
+        sees only an object's top and front, and what lies below a seen surface of an
+        object on the table is that object (or something it rests on).
+        """
         clouds = checked_clouds(points_by_id)
+        if table_z_m is not None:
+            clouds = {k: extrude_to(c, table_z_m, column_step_m) for k, c in clouds.items()}
         if object_id is not None and object_id not in clouds:
             raise NotFound(
                 "no points for the object to pick", object_id=object_id, known=sorted(clouds)
@@ -112,16 +128,40 @@ class PickScene:
         extra = [] if bin_box is None else [bin_box.surface_points(bin_spacing_m)]
         if object_id is None:
             tree = _tree([*clouds.values(), *extra])
-            return cls(np.zeros((0, 3)), tree, tree, tree, bin_box)
+            spot, fill = _bin_fill_z(list(clouds.values()), bin_box)
+            return cls(np.zeros((0, 3)), tree, tree, tree, bin_box, fill, spot)
         target = clouds[object_id]
         others = [c for k, c in clouds.items() if k != object_id]
+        spot, fill = _bin_fill_z(others, bin_box)
         return cls(
             target,
             _tree([*others, target, *extra]),
             _tree([*others, *extra]),
             _tree([*_apart_from(others, target, contact_m), *extra]),
             bin_box,
+            fill,
+            spot,
         )
+
+
+def _bin_fill_z(clouds: list[np.ndarray], bin_box: BinBox | None) -> tuple[np.ndarray, float]:
+    """Where to release into the bin: the least-filled of a 3x3 grid of spots over the inner
+    floor, and the height of the highest seen point around it (the floor if none) [m]."""
+    if bin_box is None:
+        return np.zeros(2), 0.0
+    floor = float(bin_box.centre_m[2])
+    half = 0.5 * bin_box.inner_size_m[:2]
+    pts = np.vstack(clouds) if clouds else np.zeros((0, 3))
+    best = (np.inf, 0.0, bin_box.centre_m[:2].copy())
+    for fx in (0.0, -0.5, 0.5):
+        for fy in (0.0, -0.5, 0.5):
+            spot = bin_box.centre_m[:2] + np.array([fx, fy]) * half
+            near = np.all(np.abs(pts[:, :2] - spot) <= 0.5 * half + BIN_SPOT_MARGIN_M, axis=1)
+            fill = max(floor, float(pts[near, 2].max())) if near.any() else floor
+            off_centre = abs(fx) + abs(fy)
+            if (fill, off_centre) < best[:2]:
+                best = (fill, off_centre, spot)
+    return best[2], best[0]
 
 
 def checked_clouds(points_by_id: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
@@ -181,3 +221,23 @@ def bin_from_description(description: tuple | BinBox | None) -> BinBox | None:
         return description
     centre, size, wall_height_m = description
     return BinBox.from_description(centre, size, wall_height_m)
+
+
+def extrude_to(points: np.ndarray, floor_z_m: float, step_m: float) -> np.ndarray:
+    """`points` plus, for each `step_m` cell of the xy plane, a column of points from the
+    cell's highest point down to `floor_z_m` [m], spaced `step_m`."""
+    above = points[points[:, 2] > floor_z_m + step_m]
+    if len(above) == 0:
+        return points
+    cells = np.floor(above[:, :2] / step_m).astype(np.int64)
+    order = np.lexsort((-above[:, 2], cells[:, 1], cells[:, 0]))
+    cells, tops = cells[order], above[order]
+    first = np.ones(len(cells), bool)
+    first[1:] = np.any(cells[1:] != cells[:-1], axis=1)
+    cells, tops = cells[first], tops[first]
+    n = np.floor((tops[:, 2] - floor_z_m) / step_m).astype(np.int64)
+    idx = np.repeat(np.arange(len(tops)), n)
+    k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    column = tops[idx].copy()
+    column[:, 2] = tops[idx, 2] - (k + 1) * step_m
+    return np.vstack([points, column])

@@ -109,12 +109,26 @@ class Executive:
             self.set_policy(request.policy)
         t_start = time.perf_counter()
         to = self.config.timeouts
-        info = self.client.call(
-            self.keys.endpoint(K.SIM, K.SIM_RESET),
-            m.ResetRequest(scene=request.scene, seed=request.seed),
-            m.EpisodeInfo,
-            to.reset_s,
-        )
+        try:
+            info = self.client.call(
+                self.keys.endpoint(K.SIM, K.SIM_RESET),
+                m.ResetRequest(scene=request.scene, seed=request.seed),
+                m.EpisodeInfo,
+                to.reset_s,
+            )
+        except TorcError as exc:
+            return m.EpisodeResult(
+                episode_id=request.episode_id,
+                scene=request.scene,
+                policy=self.policy,
+                success=False,
+                reason="step_failed",
+                detail=f"simulator reset failed: {exc}",
+                picks=0,
+                drops=0,
+                steps=[],
+                total_s=time.perf_counter() - t_start,
+            )
         state = _Episode(request=request, info=info)
         reason, detail = "pick_budget_spent", f"{request.max_picks} picks made"
         while state.picks < request.max_picks:

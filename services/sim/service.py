@@ -70,6 +70,7 @@ class SimService(Service):
             Endpoint(K.SIM_EXECUTE, m.ExecuteRequest, self.execute),
             Endpoint(K.SIM_RESET, m.ResetRequest, self.reset),
             Endpoint(K.SIM_EPISODE, m.EpisodeInfoRequest, self.episode_info),
+            Endpoint(K.SIM_STATE, m.SimStateRequest, self.state),
         ]
 
     def health_detail(self) -> dict[str, str]:
@@ -138,4 +139,17 @@ class SimService(Service):
             elapsed_s=time.perf_counter() - t0,
             sim_time_s=float(self.sim.data.time - sim_t0),
             reason=out.reason,
+        )
+
+    def state(self, _request: m.SimStateRequest) -> m.SimState:
+        """Privileged ground truth: where every object is, which are in the bin or dropped."""
+        in_bin, dropped = self.sim.classify_objects()
+        return m.SimState(
+            object_positions_m={
+                int(oid): (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))
+                for oid, T in self.sim.object_poses().items()
+            },
+            in_bin_ids=[int(i) for i in in_bin],
+            dropped_ids=[int(i) for i in dropped],
+            sim_time_s=float(self.sim.data.time),
         )

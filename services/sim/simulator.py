@@ -33,8 +33,11 @@ GRIPPER_TIMEOUT_S = 1.5
 GRIPPER_MIN_S = 0.15
 GRIPPER_STILL_M_S = 2e-3  # finger speed below which the gripper is done [m/s]
 TRACKING_LIMIT_RAD = 0.15  # abort: the arm cannot follow the commanded trajectory
+BIN_STACK_HEIGHT_M = 0.40  # objects over the bin floor up to this height are in the bin [m]
 ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table or bin [N]
 START_TOLERANCE_RAD = 0.05  # a trajectory starting at t=0 must start here
+BLEND_LIMIT_RAD = 0.25  # later segments of a request may start this far off; blended in [rad]
+BLEND_SPEED_RAD_S = 0.5  # joint speed of that blend [rad/s]
 
 
 @dataclass(frozen=True)
@@ -215,7 +218,11 @@ class Simulator:
         return min(between) if between else None
 
     def classify_objects(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
-        """(in_bin_ids, dropped_ids) from the objects' centres of mass; held ones excluded."""
+        """(in_bin_ids, dropped_ids) from the objects' centres of mass; held ones excluded.
+
+        In the bin: the centre of mass is over the bin's inner floor, and below
+        `BIN_STACK_HEIGHT_M` above it (objects piled on others stick out above the walls).
+        """
         t, b = self.scene.table, self.scene.bin
         held = self.objects_between_fingers()
         in_bin, dropped = [], []
@@ -224,7 +231,8 @@ class Simulator:
             if (
                 abs(x - b.center_m[0]) < 0.5 * b.inner_size_m[0]
                 and abs(y - b.center_m[1]) < 0.5 * b.inner_size_m[1]
-                and b.floor_z_m - 0.01 < z < b.floor_z_m + b.wall_height_m
+                and b.floor_z_m - 0.01 < z < b.floor_z_m + BIN_STACK_HEIGHT_M
+                and oid not in held
             ):
                 in_bin.append(oid)
                 continue
@@ -256,14 +264,23 @@ class Simulator:
         for k, seg in enumerate(segments):
             q_now = self.arm_q()
             times, path = seg.times_s, seg.q_rad
+            gap = float(np.max(np.abs(path[0] - q_now)))
             if times[0] > 0.0:
                 times, path = np.concatenate([[0.0], times]), np.vstack([q_now, path])
-            elif np.max(np.abs(path[0] - q_now)) > START_TOLERANCE_RAD:
-                raise InvalidRequest(
-                    f"segment {k} starts {np.max(np.abs(path[0] - q_now)):.3f} rad away from the "
-                    "current arm configuration at t=0; start it at the current q or at t > 0",
-                    segment=k,
-                )
+            elif gap > START_TOLERANCE_RAD and (k == 0 or gap > BLEND_LIMIT_RAD):
+                if k == 0:
+                    raise InvalidRequest(
+                        f"segment 0 starts {gap:.3f} rad away from the current arm "
+                        "configuration at t=0; start it at the current q or at t > 0",
+                        segment=k,
+                    )
+                reason = f"segment {k}: the arm is {gap:.3f} rad off the segment's start"
+                break
+            elif gap > START_TOLERANCE_RAD:
+                # Contact (closing on an object) pushed the arm off the plan: blend back.
+                blend_s = gap / BLEND_SPEED_RAD_S
+                times = np.concatenate([[0.0], times + blend_s])
+                path = np.vstack([q_now, path])
             lo, hi = self.robot.lower_rad, self.robot.upper_rad
             if np.any(path < lo - 1e-6) or np.any(path > hi + 1e-6):
                 raise InvalidRequest(f"segment {k} leaves the joint limits", segment=k)

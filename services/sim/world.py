@@ -44,7 +44,8 @@ PAD_FRICTION = (2.0, 0.02, 0.0001)  # sliding, torsional, rolling [-]
 ROBOT_RGBA = (0.85, 0.85, 0.88, 1.0)
 
 
-_ROBOT_BODIES = tuple(f"panda_link{i}" for i in range(1, 8)) + (
+_ROBOT_BODIES = (
+    *tuple(f"panda_link{i}" for i in range(1, 8)),
     "panda_leftfinger",
     "panda_rightfinger",
 )

@@ -44,7 +44,7 @@ def top_down_grasp(robot, tcp_xyz, pregrasp_m: float = 0.10):
     """(T_world_hand, q_grasp, q_pregrasp, width_m) with the TCP at `tcp_xyz` [m]."""
     T = np.eye(4)
     T[:3, :3] = HAND_DOWN
-    T[:3, 3] = np.asarray(tcp_xyz) + [0.0, 0.0, robot.spec.hand.tcp_offset_m]
+    T[:3, 3] = [*np.asarray(tcp_xyz), 0.0, 0.0, robot.spec.hand.tcp_offset_m]
     q = solve_ik_multi(robot, T, seeds_toward(robot, T[:3, 3]))
     T_pre = T.copy()
     T_pre[2, 3] += pregrasp_m
@@ -60,13 +60,13 @@ def setup():
 
 
 def test_full_pick_is_continuous_and_ends_over_bin(setup):
-    """Four segments, continuous joints, gripper commands in order, hand above the bin."""
+    """Five segments, continuous joints, gripper commands in order, release low in the bin."""
     robot, planner, home, points = setup
     grasp = top_down_grasp(robot, [0.5, 0.0, 0.03])
     plan = planner.plan(home, [grasp], 0, points, 0.0, BIN)
     names = [s.name for s in plan.segments]
-    assert names == ["approach", "grasp", "extraction", "deposition"]
-    assert [s.gripper_after for s in plan.segments] == ["open", "close", "none", "open"]
+    assert names == ["approach", "grasp", "extraction", "deposition", "retreat"]
+    assert [s.gripper_after for s in plan.segments] == ["open", "close", "none", "open", "none"]
     assert np.allclose(plan.segments[0].q_rad[0], home)
     assert np.allclose(plan.segments[0].q_rad[-1], grasp[2])
     for before, after in zip(plan.segments[:-1], plan.segments[1:], strict=True):
@@ -81,8 +81,14 @@ def test_full_pick_is_continuous_and_ends_over_bin(setup):
     assert T_lift_end[2, 3] - T_grasp_end[2, 3] == pytest.approx(0.15, abs=2e-3)
     T_place = fk_hand(robot, plan.segments[3].q_rad[-1])
     assert np.all(np.abs(T_place[:2, 3] - np.array(BIN[0][:2])) < np.array(BIN[1]) / 2)
-    assert T_place[2, 3] > BIN[2] + 0.10  # hand above the walls, object hanging below
     assert T_place[2, 2] < -0.99  # pointing down
+    hang_m = T_lift_end[2, 3] - 0.15 - 0.0  # the grasped box's bottom is on the table (z = 0)
+    bottom_z = T_place[2, 3] - hang_m
+    cfg = planner.config
+    assert bottom_z == pytest.approx(BIN[0][2] + cfg.release_height_m, abs=0.02)
+    T_retreat = fk_hand(robot, plan.segments[4].q_rad[-1])
+    assert np.allclose(T_retreat[:2, 3], T_place[:2, 3], atol=2e-3)
+    assert T_retreat[2, 3] > T_place[2, 3] + 0.05  # the open hand leaves the bin upwards
     assert plan.grasp_index == 0 and plan.failed_grasps == ()
 
 

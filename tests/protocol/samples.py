@@ -110,6 +110,10 @@ def all_messages() -> list[object]:
             bin=bin_spec(),
             observe_q_rad=np.zeros(7),
         ),
+        m.SimStateRequest(),
+        m.SimState(
+            object_positions_m={1: (0.5, 0.0, 0.0)}, in_bin_ids=[1], dropped_ids=[], sim_time_s=3.0
+        ),
         m.PerceiveRequest(observation=observation(), target_id=2),
         scene_state(),
         m.GraspRequest(scene=scene_state(), table_z_m=0.0, seed=1),

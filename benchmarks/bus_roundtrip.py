@@ -1,0 +1,119 @@
+"""Round trip of one 640x480 observation (RGB + depth + segmentation) over the bus.
+
+Compares, on an in-process router over TCP loopback:
+
+* typed: `Bus.call` of the sim's observe endpoint returning an `Observation`
+  (codec encode + Zenoh query/reply + decode and validation);
+* raw get: a Zenoh get whose queryable replies the same number of raw bytes;
+* raw put: a Zenoh put of the same bytes to a subscriber that answers with a 1-byte put
+  (ping-pong), i.e. the plain pub/sub transport cost.
+
+Run: ``make bench-bus`` or ``.venv/bin/python -m benchmarks.bus_roundtrip [--n 50]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import threading
+import time
+
+import numpy as np
+
+from protocol import codec
+from protocol import messages as m
+from protocol.bus import RELIABLE, Bus
+from protocol.router import Router
+from tests.protocol.samples import camera
+
+
+def make_observation(h: int = 480, w: int = 640) -> m.Observation:
+    rng = np.random.default_rng(0)
+    return m.Observation(
+        stamp_s=0.0,
+        rgb=rng.integers(0, 255, (h, w, 3), dtype=np.uint8),
+        depth_m=rng.random((h, w), dtype=np.float32),
+        segmentation=rng.integers(0, 8, (h, w)).astype(np.int32),
+        camera=camera(),
+        arm_q_rad=np.zeros(7),
+        gripper_width_m=0.08,
+    )
+
+
+def stats(samples_s: list[float]) -> str:
+    ms = sorted(s * 1e3 for s in samples_s)
+    p90 = ms[int(0.9 * (len(ms) - 1))]
+    return f"median {statistics.median(ms):7.2f} ms   p90 {p90:7.2f} ms   min {ms[0]:7.2f} ms"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=50, help="round trips per variant")
+    parser.add_argument("--port", type=int, default=7480, help="router port")
+    args = parser.parse_args()
+
+    obs = make_observation()
+    wire = codec.encode(obs)
+    raw = bytes(len(wire))
+    print(f"observation: {len(wire) / 1e6:.2f} MB on the wire, {args.n} round trips each")
+    with Router(args.port) as router:
+        server = Bus.connect(router.endpoint, "bench-server")
+        client = Bus.connect(router.endpoint, "bench-client")
+        server.serve("bench/typed", m.ObserveRequest, lambda _r: obs)
+        q_raw = server.session.declare_queryable(
+            "bench/raw", lambda q: q.reply("bench/raw", raw), complete=True
+        )
+        ack = threading.Event()
+        sub_ack = client.session.declare_subscriber("bench/ack", lambda _s: ack.set())
+        sub_big = server.session.declare_subscriber(
+            "bench/big", lambda _s: server.session.put("bench/ack", b"1", **RELIABLE)
+        )
+        time.sleep(0.5)  # let declarations reach the router before timing
+
+        def typed() -> None:
+            client.call("bench/typed", m.ObserveRequest(), m.Observation, 10.0)
+
+        def raw_get() -> None:
+            for reply in client.session.get("bench/raw", timeout=10.0, **RELIABLE):
+                reply.ok.payload.to_bytes()
+
+        def raw_put() -> None:
+            ack.clear()
+            client.session.put("bench/big", raw, **RELIABLE)
+            if not ack.wait(10.0):
+                raise TimeoutError("no ack")
+
+        encode_s = []
+        decode_s = []
+        for _ in range(args.n):
+            t0 = time.perf_counter()
+            data = codec.encode(obs)
+            t1 = time.perf_counter()
+            codec.decode(data, m.Observation)
+            encode_s.append(t1 - t0)
+            decode_s.append(time.perf_counter() - t1)
+        results = {}
+        for name, fn in [
+            ("typed Bus.call", typed),
+            ("raw zenoh get", raw_get),
+            ("raw zenoh put", raw_put),
+        ]:
+            fn()  # warm-up
+            samples = []
+            for _ in range(args.n):
+                t0 = time.perf_counter()
+                fn()
+                samples.append(time.perf_counter() - t0)
+            results[name] = samples
+        print(f"{'codec encode':16s} {stats(encode_s)}")
+        print(f"{'codec decode':16s} {stats(decode_s)}")
+        for name, samples in results.items():
+            print(f"{name:16s} {stats(samples)}")
+        for entity in (q_raw, sub_ack, sub_big):
+            entity.undeclare()
+        client.close()
+        server.close()
+
+
+if __name__ == "__main__":
+    main()

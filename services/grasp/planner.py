@@ -1,0 +1,178 @@
+"""The grasp service's handler: candidates, validation and blocked-by relations per object.
+
+Candidates of one object come from three generators, merged by score: antipodal pairs (need
+points on both sides, so mostly full or multi-view clouds), top-down footprint grasps and side
+grasps from the robot's side (both work on single-view clouds).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.errors import ConfigError, InvalidRequest
+from services.grasp.candidates import (
+    Candidate,
+    CandidateConfig,
+    HandEnvelope,
+    generate_candidates,
+)
+from services.grasp.footprint import FootprintConfig, footprint_candidates
+from services.grasp.relations import blocked_by_weights
+from services.grasp.side import SideConfig, side_candidates
+from services.grasp.slab import HandReach
+from services.grasp.validate import GraspResult, GraspValidator, ValidationConfig
+from services.robot.kinematics import seeds_toward
+from services.robot.model import RobotModel, load_robot
+
+STATUSES = ("valid", "blocked", "unreachable", "table_collision", "self_collision", "empty")
+
+
+@dataclass(frozen=True)
+class GraspPlannerConfig:
+    """Everything the grasp step can tune."""
+
+    candidates: CandidateConfig = field(default_factory=CandidateConfig)  # antipodal pairs
+    footprint: FootprintConfig = field(default_factory=FootprintConfig)  # top-down, single view
+    side: SideConfig = field(default_factory=SideConfig)  # from the robot's side, single view
+    validation: ValidationConfig = field(default_factory=ValidationConfig)  # check thresholds
+    max_valid_per_object: int = 10  # valid grasps returned per object, best first
+
+    def __post_init__(self) -> None:
+        if self.max_valid_per_object < 1:
+            raise ConfigError("max_valid_per_object must be >= 1", got=self.max_valid_per_object)
+        for name in ("candidates", "footprint", "side"):
+            max_width_m = getattr(self, name).max_width_m
+            if max_width_m >= self.validation.pre_close_opening_m:
+                raise ConfigError(
+                    f"{name}.max_width_m must be below validation.pre_close_opening_m",
+                    max_width_m=max_width_m,
+                    pre_close_opening_m=self.validation.pre_close_opening_m,
+                )
+
+
+@dataclass(frozen=True)
+class ObjectGrasps:
+    """Grasp planning outcome for one object.
+
+    Attributes:
+        object_id: the object.
+        valid: up to `max_valid_per_object` valid grasps, score descending, with IK solutions.
+        n_candidates: candidates generated (and validated).
+        status_counts: candidates per validation status (all statuses present, zeros too).
+        blocked_by: blocking object id -> weight in (0, 1] (see `relations.py`).
+    """
+
+    object_id: int
+    valid: list[GraspResult]
+    n_candidates: int
+    status_counts: dict[str, int]
+    blocked_by: dict[int, float]
+
+
+class GraspPlanner:
+    """Plans grasps for every object in a scene snapshot.
+
+    Args:
+        config: planner configuration.
+        robot: the shared robot model; loaded from the shared URDF when omitted.
+    """
+
+    def __init__(self, config: GraspPlannerConfig | None = None, robot: RobotModel | None = None):
+        self.config = config or GraspPlannerConfig()
+        self.robot = robot or load_robot()
+
+    def plan(
+        self,
+        points_by_id: dict[int, np.ndarray],
+        normals_by_id: dict[int, np.ndarray],
+        table_z: float,
+        seed: int,
+    ) -> dict[int, ObjectGrasps]:
+        """Validated grasps and blocked-by relations of every object.
+
+        Args:
+            points_by_id: (N, 3) surface points per object id, world frame [m].
+            normals_by_id: (N, 3) surface normals per object id, world frame.
+            table_z: table top height [m].
+            seed: seed of all sampling; the same inputs and seed give the same grasps.
+
+        Returns:
+            Object id -> its grasps, for every object id given.
+        """
+        _check_inputs(points_by_id, normals_by_id)
+        validator = GraspValidator(self.robot, self.config.validation, points_by_id, table_z)
+        envelope = validator.hand.envelope()
+        reach = HandReach.from_hand(validator.hand)
+        out: dict[int, ObjectGrasps] = {}
+        for oid in sorted(points_by_id):
+            rng = np.random.default_rng([seed, oid])  # independent of the other objects
+            points = np.asarray(points_by_id[oid], float)
+            candidates = self._candidates(
+                points, np.asarray(normals_by_id[oid], float), table_z, envelope, reach, rng
+            )
+            base_seeds = seeds_toward(self.robot, points.mean(axis=0)) if len(points) else []
+            seeds = base_seeds
+            results: list[GraspResult] = []
+            for cand in candidates:
+                result = validator.validate(oid, cand, seeds)
+                results.append(result)
+                if result.q_grasp_rad is not None:
+                    seeds = [result.q_grasp_rad, *base_seeds]  # nearby grasps converge from here
+            counts = Counter(r.status for r in results)
+            valid = sorted(
+                (r for r in results if r.status == "valid"), key=lambda r: -r.candidate.score
+            )
+            out[oid] = ObjectGrasps(
+                object_id=oid,
+                valid=valid[: self.config.max_valid_per_object],
+                n_candidates=len(candidates),
+                status_counts={s: counts.get(s, 0) for s in STATUSES},
+                blocked_by=blocked_by_weights(results),
+            )
+        return out
+
+    def _candidates(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        table_z: float,
+        envelope: HandEnvelope,
+        reach: HandReach,
+        rng: np.random.Generator,
+    ) -> list[Candidate]:
+        """All generators' candidates for one object, best score first (stable)."""
+        cfg = self.config
+        found = [
+            *footprint_candidates(points, table_z=table_z, reach=reach, config=cfg.footprint),
+            *side_candidates(points, table_z=table_z, reach=reach, config=cfg.side),
+            *generate_candidates(
+                points, normals, table_z=table_z, hand=envelope, rng=rng, config=cfg.candidates
+            ),
+        ]
+        return sorted(found, key=lambda c: -c.score)
+
+
+def _check_inputs(
+    points_by_id: dict[int, np.ndarray], normals_by_id: dict[int, np.ndarray]
+) -> None:
+    """Raise InvalidRequest naming the first bad object id or array."""
+    if set(points_by_id) != set(normals_by_id):
+        raise InvalidRequest(
+            "points_by_id and normals_by_id must have the same object ids",
+            points_ids=sorted(points_by_id),
+            normals_ids=sorted(normals_by_id),
+        )
+    for oid, pts in points_by_id.items():
+        if not isinstance(oid, (int, np.integer)) or oid < 1:
+            raise InvalidRequest("object ids must be ints >= 1", object_id=oid)
+        shape = np.shape(pts)
+        if len(shape) != 2 or shape[1] != 3 or np.shape(normals_by_id[oid]) != shape:
+            raise InvalidRequest(
+                "points and normals must both be (N, 3)",
+                object_id=oid,
+                points=shape,
+                normals=np.shape(normals_by_id[oid]),
+            )

@@ -1,0 +1,30 @@
+"""Grasp-blocked-by relations between objects.
+
+For object v1, only its reachable grasps (IK-feasible, table-clear) count. Among those that
+are blocked, the weight of "v1 blocked by v2" is the share that v2 blocks. A grasp blocked by
+two objects counts for both, so the weights of one object can sum to more than 1.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable
+
+from services.grasp.validate import GraspResult
+
+
+def blocked_by_weights(results: Iterable[GraspResult]) -> dict[int, float]:
+    """Weight in (0, 1] of each object that blocks some reachable grasp of one object.
+
+    Args:
+        results: validation results of one object's candidates (any statuses).
+
+    Returns:
+        Blocking object id -> share of the object's reachable blocked grasps it blocks,
+        sorted by id; empty when no reachable grasp is blocked.
+    """
+    blocked = [r for r in results if r.status == "blocked"]
+    if not blocked:
+        return {}
+    counts = Counter(oid for r in blocked for oid in set(r.blocking_ids))
+    return {oid: counts[oid] / len(blocked) for oid in sorted(counts)}

@@ -1,0 +1,44 @@
+"""Grasp-blocked-by weights from validation results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.grasp.candidates import Candidate
+from services.grasp.relations import blocked_by_weights
+from services.grasp.validate import GraspResult
+
+_CANDIDATE = Candidate(np.eye(4), 0.05, 0.5, np.zeros((2, 3)))
+
+
+def _result(status: str, blocking: tuple[int, ...] = ()) -> GraspResult:
+    return GraspResult(_CANDIDATE, status, blocking, np.eye(4), np.eye(4))
+
+
+def test_weight_is_share_of_reachable_blocked_grasps() -> None:
+    """v2 blocks 3 of 4 blocked grasps (0.75), v3 blocks 2 (0.5); other statuses don't count."""
+    results = [
+        _result("blocked", (2,)),
+        _result("blocked", (2, 3)),
+        _result("blocked", (3,)),
+        _result("blocked", (2,)),
+        _result("valid"),
+        _result("unreachable", (4,)),  # blocked but not IK-feasible: no relation
+        _result("table_collision", (5,)),
+    ]
+    assert blocked_by_weights(results) == {2: pytest.approx(0.75), 3: pytest.approx(0.5)}
+
+
+def test_duplicate_blocker_ids_count_once_per_grasp() -> None:
+    """An id listed twice in one grasp still counts that grasp once."""
+    assert blocked_by_weights([_result("blocked", (2, 2)), _result("blocked", (3,))]) == {
+        2: 0.5,
+        3: 0.5,
+    }
+
+
+def test_no_blocked_grasp_means_no_relation() -> None:
+    """Only valid or rejected grasps give an empty relation map."""
+    assert blocked_by_weights([_result("valid"), _result("unreachable", (2,))]) == {}
+    assert blocked_by_weights([]) == {}

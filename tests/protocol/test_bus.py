@@ -1,0 +1,139 @@
+"""The Zenoh bus: typed calls, error replies, timeouts, pub/sub and liveliness."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from protocol import keys as K
+from protocol import messages as m
+from protocol.bus import Bus
+from protocol.errors import DecodeError, NotFound, RequestTimeout, ServiceUnavailable, TorcError
+from protocol.router import Router
+from tests.conftest import free_port
+
+KEY = K.Keys("t").endpoint("echo", "reset")
+
+
+def _handler(req: m.ResetRequest) -> m.EpisodeInfoRequest:
+    if req.scene == "missing":
+        raise NotFound("no scene 'missing'", known=["demo"])
+    if req.scene == "crash":
+        raise ZeroDivisionError("boom")
+    if req.scene == "slow":
+        time.sleep(1.5)
+    return m.EpisodeInfoRequest()
+
+
+@pytest.fixture
+def pair(router):
+    server = Bus.connect(router.endpoint, "echo")
+    client = Bus.connect(router.endpoint, "client")
+    server.serve(KEY, m.ResetRequest, _handler)
+    server.declare_alive(K.Keys("t").alive("echo", "1"))
+    client.wait_alive(K.Keys("t").alive("echo", "1"), timeout_s=5)
+    yield server, client
+    client.close()
+    server.close()
+
+
+def test_call_returns_the_typed_reply(pair):
+    """A request round-trips to the handler and back as the declared reply type."""
+    _, client = pair
+    assert isinstance(
+        client.call(KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5),
+        m.EpisodeInfoRequest,
+    )
+
+
+def test_torc_error_crosses_as_its_own_class_with_evidence(pair):
+    """A TorcError raised in the handler is re-raised at the caller with its evidence."""
+    _, client = pair
+    with pytest.raises(NotFound) as info:
+        client.call(KEY, m.ResetRequest(scene="missing", seed=0), m.EpisodeInfoRequest, 5)
+    assert info.value.evidence["known"] == ["demo"]
+    assert info.value.evidence["service"] == "echo"
+
+
+def test_crash_and_malformed_request_leave_the_service_running(pair):
+    """A handler exception and undecodable bytes give error replies; the next call works."""
+    _server, client = pair
+    with pytest.raises(TorcError, match="ZeroDivisionError"):
+        client.call(KEY, m.ResetRequest(scene="crash", seed=0), m.EpisodeInfoRequest, 5)
+    replies = list(client.session.get(KEY, payload=b"\x93not-a-map", timeout=5))
+    assert len(replies) == 1 and replies[0].err is not None
+    with pytest.raises(DecodeError):
+        client.call(KEY, m.HealthRequest(), m.EpisodeInfoRequest, 5)
+    assert client.call(KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5)
+
+
+def test_slow_handler_times_out_and_missing_service_is_unavailable(pair):
+    """A slow handler raises RequestTimeout near its timeout; an unserved key is unavailable."""
+    _, client = pair
+    t0 = time.perf_counter()
+    with pytest.raises(RequestTimeout):
+        client.call(KEY, m.ResetRequest(scene="slow", seed=0), m.EpisodeInfoRequest, 0.5)
+    assert time.perf_counter() - t0 < 1.4
+    with pytest.raises(ServiceUnavailable):
+        client.call(K.Keys("t").endpoint("nobody", "x"), m.HealthRequest(), m.HealthReply, 2)
+
+
+def test_publish_subscribe_delivers_decoded_messages(pair):
+    """A published message reaches a subscriber decoded; a garbage sample is skipped."""
+    server, client = pair
+    got: list[m.SetPolicyRequest] = []
+    done = threading.Event()
+
+    def on_msg(msg):
+        got.append(msg)
+        done.set()
+
+    key = K.Keys("t").events()
+    client.subscribe(key, m.SetPolicyRequest, on_msg)
+    time.sleep(0.2)  # subscription propagation to the router has no completion signal
+    server.session.put(key, b"garbage")
+    server.publish(key, m.SetPolicyRequest(policy="oracle"))
+    assert done.wait(5)
+    assert [g.policy for g in got] == ["oracle"]
+
+
+def test_liveliness_lists_tokens_and_forgets_closed_sessions(router):
+    """Tokens are listed while the session is open and gone after it closes."""
+    keys = K.Keys("t")
+    a = Bus.connect(router.endpoint, "a")
+    watcher = Bus.connect(router.endpoint, "w")
+    a.declare_alive(keys.alive("sim", "7"))
+    watcher.wait_alive(keys.alive("sim", "7"), 5)
+    assert keys.parse_alive(watcher.alive(keys.alive_all())[0]) == ("sim", "7")
+    a.close()
+    deadline = time.monotonic() + 5
+    while watcher.alive(keys.alive_all()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert watcher.alive(keys.alive_all()) == []
+    watcher.close()
+
+
+def test_queryable_answers_again_after_router_restart():
+    """After the router restarts on the same port, clients reconnect and calls work again."""
+    port = free_port()
+    router = Router(port)
+    server = Bus.connect(router.endpoint, "echo")
+    server.serve(KEY, m.ResetRequest, _handler)
+    client = Bus.connect(router.endpoint, "client")
+    req = m.ResetRequest(scene="a", seed=0)
+    assert client.call(KEY, req, m.EpisodeInfoRequest, 5)
+    router.close()
+    router = Router(port)
+    deadline = time.monotonic() + 20
+    answered = False
+    while time.monotonic() < deadline and not answered:
+        try:
+            answered = bool(client.call(KEY, req, m.EpisodeInfoRequest, 2))
+        except (ServiceUnavailable, RequestTimeout):
+            time.sleep(0.2)
+    client.close()
+    server.close()
+    router.close()
+    assert answered
