@@ -44,7 +44,7 @@ def top_down_grasp(robot, tcp_xyz, pregrasp_m: float = 0.10):
     """(T_world_hand, q_grasp, q_pregrasp, width_m) with the TCP at `tcp_xyz` [m]."""
     T = np.eye(4)
     T[:3, :3] = HAND_DOWN
-    T[:3, 3] = [*np.asarray(tcp_xyz), 0.0, 0.0, robot.spec.hand.tcp_offset_m]
+    T[:3, 3] = np.asarray(tcp_xyz) + np.array([0.0, 0.0, robot.spec.hand.tcp_offset_m])
     q = solve_ik_multi(robot, T, seeds_toward(robot, T[:3, 3]))
     T_pre = T.copy()
     T_pre[2, 3] += pregrasp_m

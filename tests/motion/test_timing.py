@@ -18,7 +18,11 @@ def limits():
 def _path() -> np.ndarray:
     home = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
     return np.array(
-        [home, [*home, 0.8, 0.3, -0.5, 0.4, 1.0, -0.2, 0.9], [*home, 1.2, 0.0, 0, 0, 0, 0, 0]]
+        [
+            home,
+            home + np.array([0.8, 0.3, -0.5, 0.4, 1.0, -0.2, 0.9]),
+            home + np.array([1.2, 0.0, 0, 0, 0, 0, 0]),
+        ]
     )
 
 
