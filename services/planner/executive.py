@@ -254,7 +254,8 @@ class Executive:
         target = plan.for_object(info.target_id)
         if target is not None and target.grasps and info.target_id not in excluded:
             return info.target_id, "the target has a valid grasp"
-        graspable = [g for g in plan.objects if g.grasps and g.object_id not in excluded]
+        removed = excluded | st.removed  # objects already in the bin stay there
+        graspable = [g for g in plan.objects if g.grasps and g.object_id not in removed]
         candidates = [
             m.Candidate(
                 object_id=g.object_id,
@@ -337,6 +338,7 @@ class Executive:
         info = st.info
         target = info.target_id
         st.picks += 1
+        st.removed = set(result.in_bin_ids)
         st.dropped |= {i for i in result.dropped_ids if i != target}
         name = info.object_names.get(choice, "")
         if target in result.dropped_ids:
@@ -382,6 +384,7 @@ class _Episode:
     info: m.EpisodeInfo
     picks: int = 0
     dropped: set[int] = field(default_factory=set)
+    removed: set[int] = field(default_factory=set)  # in the bin
     steps: list[m.StepRecord] = field(default_factory=list)
 
 

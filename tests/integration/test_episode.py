@@ -86,4 +86,4 @@ def test_killed_service_fails_fast_and_is_restarted(cell):
     sup.wait_ready(60.0)
     reply = bus.call(keys.endpoint(K.SIM, K.HEALTH), m.HealthRequest(), m.HealthReply, 10.0)
     assert reply.service == "sim"
-    assert sup.restarts()["sim"] >= 1
+    assert sup.restarts()["sim-0"] >= 1
