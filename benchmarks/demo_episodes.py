@@ -38,7 +38,6 @@ def main() -> None:
         Router(free_port()) as router,
         Supervisor(DEFAULT_MANIFEST, router.endpoint, ns, log_dir=logs) as sup,
     ):
-        sup.start()
         sup.wait_ready(120.0)
         with Bus.connect(router.endpoint, "bench") as bus:
             for seed in range(args.seeds):

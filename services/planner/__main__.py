@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from services.common.runtime import service_main
-from services.planner.executive import ExecutiveConfig
+from services.planner.config import ExecutiveConfig
 from services.planner.service import PlannerService
 
 

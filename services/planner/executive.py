@@ -7,16 +7,16 @@ The active policy can change while an episode runs; the change takes effect next
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import InvalidRequest, PlanningFailed, TorcError
+from services.planner.config import ExecutiveConfig
+from services.planner.episode import EpisodeOver, EpisodeState, StepFailed, why, with_times
 from services.planner.overlay import annotate, png_bytes
 
 
@@ -25,47 +25,6 @@ class Client(Protocol):
 
     def call(self, key: str, request: Any, reply_type: type, timeout_s: float) -> Any: ...
     def publish(self, key: str, msg: Any) -> None: ...
-
-
-@dataclass(frozen=True)
-class Timeouts:
-    """Per-request timeouts [s]; a service that does not answer in time ends the step."""
-
-    observe_s: float = 20.0
-    perceive_s: float = 20.0
-    grasp_s: float = 60.0
-    select_s: float = 60.0
-    pick_s: float = 90.0
-    move_s: float = 60.0
-    execute_s: float = 180.0
-    reset_s: float = 60.0
-
-
-@dataclass(frozen=True)
-class ExecutiveConfig:
-    """Executive settings.
-
-    Attributes:
-        ns: the cell's namespace.
-        default_policy: policy active at start.
-        timeouts: per-request timeouts.
-        max_choices_per_step: objects tried per step when motion planning fails for a choice.
-        snapshots: attach an annotated camera image to every step event.
-    """
-
-    ns: str = "cell0"
-    default_policy: str = "random"
-    timeouts: Timeouts = field(default_factory=Timeouts)
-    max_choices_per_step: int = 3
-    snapshots: bool = True
-
-
-class StepFailed(Exception):
-    """A step that cannot go on; carries the episode end reason."""
-
-    def __init__(self, detail: str) -> None:
-        super().__init__(detail)
-        self.detail = detail
 
 
 class Executive:
@@ -129,7 +88,7 @@ class Executive:
                 steps=[],
                 total_s=time.perf_counter() - t_start,
             )
-        state = _Episode(request=request, info=info)
+        state = EpisodeState(request=request, info=info)
         reason, detail = "pick_budget_spent", f"{request.max_picks} picks made"
         while state.picks < request.max_picks:
             try:
@@ -137,7 +96,7 @@ class Executive:
             except StepFailed as exc:
                 reason, detail = "step_failed", exc.detail
                 break
-            except _EpisodeOver as over:
+            except EpisodeOver as over:
                 reason, detail = over.reason, over.detail
                 if over.record is not None:
                     state.steps.append(over.record)
@@ -167,7 +126,7 @@ class Executive:
         if on_step is not None:
             on_step(event)
 
-    def _step(self, st: _Episode) -> tuple[m.StepRecord, bytes]:
+    def _step(self, st: EpisodeState) -> tuple[m.StepRecord, bytes]:
         to, keys, times = self.config.timeouts, self.keys, {}
         t0 = time.perf_counter()
         step, info = len(st.steps), st.info
@@ -224,7 +183,7 @@ class Executive:
                 )
                 break
             except PlanningFailed as exc:
-                failures.append(f"object {choice}: {exc.message}")
+                failures.append(f"object {choice}: {why(exc)}")
                 excluded.add(choice)
             except TorcError as exc:
                 raise StepFailed(f"step {step}: motion planning failed: {exc}") from exc
@@ -246,7 +205,7 @@ class Executive:
         )
         if record.outcome != "picked_target":
             self._return_to_observe(times, st, result, scene, step)
-        record = _with_times(record, times, time.perf_counter() - t0)
+        record = with_times(record, times, time.perf_counter() - t0)
         return record, snapshot
 
     def _choose(self, st, scene, plan, excluded, policy, times) -> tuple[int, str]:
@@ -268,7 +227,7 @@ class Executive:
             if g.object_id != info.target_id
         ]
         if not candidates:
-            raise _EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
+            raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
         request = m.SelectRequest(
             episode_id=st.request.episode_id,
             step=len(st.steps),
@@ -310,7 +269,7 @@ class Executive:
         except TorcError as exc:
             raise StepFailed(f"step {step}: execution failed: {exc}") from exc
 
-    def _return_to_observe(self, times, st: _Episode, result, scene, step: int) -> None:
+    def _return_to_observe(self, times, st: EpisodeState, result, scene, step: int) -> None:
         """Move the arm out of the camera's view (the observe pose) for the next step."""
         info = st.info
         try:
@@ -342,7 +301,7 @@ class Executive:
         st.dropped |= {i for i in result.dropped_ids if i != target}
         name = info.object_names.get(choice, "")
         if target in result.dropped_ids:
-            raise _EpisodeOver("step_failed", "the target fell off the table")
+            raise EpisodeOver("step_failed", "the target fell off the table")
         if choice in result.in_bin_ids:
             outcome = "picked_target" if choice == target else "picked"
         elif result.held_object_id == 0:
@@ -372,25 +331,3 @@ class Executive:
             return b""
         title = f"step {step}  policy {policy}  pick {choice} ({info.object_names.get(choice)})"
         return png_bytes(annotate(obs.rgb, scene.labels, info.target_id, choice, title))
-
-
-def _with_times(record: m.StepRecord, times: dict[str, float], step_s: float) -> m.StepRecord:
-    return dataclasses.replace(record, service_s=dict(times), step_s=step_s)
-
-
-@dataclass
-class _Episode:
-    request: m.EpisodeRequest
-    info: m.EpisodeInfo
-    picks: int = 0
-    dropped: set[int] = field(default_factory=set)
-    removed: set[int] = field(default_factory=set)  # in the bin
-    steps: list[m.StepRecord] = field(default_factory=list)
-
-
-class _EpisodeOver(Exception):
-    """The episode ends here (not an error of the executive)."""
-
-    def __init__(self, reason: str, detail: str, record=None, snapshot: bytes = b"") -> None:
-        super().__init__(detail)
-        self.reason, self.detail, self.record, self.snapshot = reason, detail, record, snapshot

@@ -8,7 +8,8 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import ServiceUnavailable
 from services.common.service import Endpoint, Service
-from services.planner.executive import Executive, ExecutiveConfig
+from services.planner.config import ExecutiveConfig
+from services.planner.executive import Executive
 
 
 class PlannerService(Service):

@@ -1,0 +1,38 @@
+"""Executive settings: timeouts per request and loop limits."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Per-request timeouts [s]; a service that does not answer in time ends the step."""
+
+    observe_s: float = 20.0
+    perceive_s: float = 20.0
+    grasp_s: float = 60.0
+    select_s: float = 60.0
+    pick_s: float = 90.0
+    move_s: float = 60.0
+    execute_s: float = 180.0
+    reset_s: float = 60.0
+
+
+@dataclass(frozen=True)
+class ExecutiveConfig:
+    """Executive settings.
+
+    Attributes:
+        ns: the cell's namespace.
+        default_policy: policy active at start.
+        timeouts: per-request timeouts.
+        max_choices_per_step: objects tried per step when motion planning fails for a choice.
+        snapshots: attach an annotated camera image to every step event.
+    """
+
+    ns: str = "cell0"
+    default_policy: str = "random"
+    timeouts: Timeouts = field(default_factory=Timeouts)
+    max_choices_per_step: int = 3
+    snapshots: bool = True
