@@ -18,26 +18,11 @@ import statistics
 import threading
 import time
 
-import numpy as np
-
 from protocol import codec
 from protocol import messages as m
 from protocol.bus import RELIABLE, Bus
 from protocol.router import Router
-from tests.protocol.samples import camera
-
-
-def make_observation(h: int = 480, w: int = 640) -> m.Observation:
-    rng = np.random.default_rng(0)
-    return m.Observation(
-        stamp_s=0.0,
-        rgb=rng.integers(0, 255, (h, w, 3), dtype=np.uint8),
-        depth_m=rng.random((h, w), dtype=np.float32),
-        segmentation=rng.integers(0, 8, (h, w)).astype(np.int32),
-        camera=camera(),
-        arm_q_rad=np.zeros(7),
-        gripper_width_m=0.08,
-    )
+from tests.protocol.samples import observation
 
 
 def stats(samples_s: list[float]) -> str:
@@ -52,7 +37,7 @@ def main() -> None:
     parser.add_argument("--port", type=int, default=7480, help="router port")
     args = parser.parse_args()
 
-    obs = make_observation()
+    obs = observation(h=480, w=640)
     wire = codec.encode(obs)
     raw = bytes(len(wire))
     print(f"observation: {len(wire) / 1e6:.2f} MB on the wire, {args.n} round trips each")

@@ -63,7 +63,8 @@ def _to_wire(value: Any) -> Any:
         arr = np.ascontiguousarray(value)
         if arr.dtype.byteorder == ">":
             arr = arr.astype(arr.dtype.newbyteorder("<"))
-        return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
+        data = memoryview(arr).cast("B") if arr.size else b""  # no copy before msgpack's
+        return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": data}
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: _to_wire(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, dict):

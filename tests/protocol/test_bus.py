@@ -115,13 +115,16 @@ def test_liveliness_lists_tokens_and_forgets_closed_sessions(router):
     watcher.close()
 
 
-def test_queryable_answers_again_after_router_restart():
-    """After the router restarts on the same port, clients reconnect and calls work again."""
+def test_queryable_and_subscriber_work_again_after_router_restart():
+    """After the router restarts on the same port, clients reconnect: calls get answered
+    and published messages reach the old subscription again."""
     port = free_port()
     router = Router(port)
     server = Bus.connect(router.endpoint, "echo")
     server.serve(KEY, m.ResetRequest, _handler)
     client = Bus.connect(router.endpoint, "client")
+    got = threading.Event()
+    client.subscribe(K.Keys("t").events(), m.SetPolicyRequest, lambda _msg: got.set())
     req = m.ResetRequest(scene="a", seed=0)
     assert client.call(KEY, req, m.EpisodeInfoRequest, 5)
     router.close()
@@ -133,7 +136,11 @@ def test_queryable_answers_again_after_router_restart():
             answered = bool(client.call(KEY, req, m.EpisodeInfoRequest, 2))
         except (ServiceUnavailable, RequestTimeout):
             time.sleep(0.2)
+    while time.monotonic() < deadline and not got.is_set():
+        server.publish(K.Keys("t").events(), m.SetPolicyRequest(policy="x"))
+        got.wait(0.2)
     client.close()
     server.close()
     router.close()
     assert answered
+    assert got.is_set()
