@@ -151,10 +151,15 @@ def _random_pairs(
 
 
 def _principal_pairs(points: np.ndarray, normals: np.ndarray, cfg: CandidateConfig) -> _Pairs:
-    """Closing axes along the principal axes, through the centroid and near both ends."""
+    """Closing axes along the principal axes, through the centroid and near both ends.
+
+    Needs three principal axes, so at least three points; fewer give no pairs.
+    """
+    rows: list[tuple[np.ndarray, np.ndarray, float, np.ndarray, float]] = []
+    if len(points) < 3:
+        return _pairs_of(rows)
     centroid = points.mean(axis=0)
     _, _, axes = np.linalg.svd(points - centroid, full_matrices=False)
-    rows: list[tuple[np.ndarray, np.ndarray, float, np.ndarray, float]] = []
     cos_cone = np.cos(np.deg2rad(cfg.friction_cone_deg))
     for i, u in enumerate(axes):
         others = [axes[j] for j in range(3) if j != i]
@@ -175,6 +180,11 @@ def _principal_pairs(points: np.ndarray, normals: np.ndarray, cfg: CandidateConf
             if cfg.min_width_m <= width <= cfg.max_width_m and quality >= cos_cone:
                 contacts = np.stack([origin + along[lo] * u, origin + along[hi] * u])
                 rows.append((contacts.mean(axis=0), u, width, contacts, quality))
+    return _pairs_of(rows)
+
+
+def _pairs_of(rows: list[tuple[np.ndarray, np.ndarray, float, np.ndarray, float]]) -> _Pairs:
+    """(mid, axis, width, contacts, quality) rows as `_Pairs`; none gives empty arrays."""
     if not rows:
         return _Pairs(
             np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2, 3)), np.zeros(0)

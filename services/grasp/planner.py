@@ -27,7 +27,15 @@ from services.grasp.validate import GraspResult, GraspValidator, ValidationConfi
 from services.robot.kinematics import seeds_toward
 from services.robot.model import RobotModel, load_robot
 
-STATUSES = ("valid", "blocked", "unreachable", "table_collision", "self_collision", "empty")
+STATUSES = (
+    "valid",
+    "blocked",
+    "unreachable",
+    "table_collision",
+    "self_collision",
+    "empty",
+    "too_few_points",
+)
 
 
 @dataclass(frozen=True)
@@ -39,10 +47,18 @@ class GraspPlannerConfig:
     side: SideConfig = field(default_factory=SideConfig)  # from the robot's side, single view
     validation: ValidationConfig = field(default_factory=ValidationConfig)  # check thresholds
     max_valid_per_object: int = 10  # valid grasps returned per object, best first
+    # Clouds with fewer points get no candidates (an object barely visible at the image edge
+    # or in the bin): no grasp on them could have the validator's points between the pads.
+    min_object_points: int = 8  # = validation.min_points_between_pads
 
     def __post_init__(self) -> None:
         if self.max_valid_per_object < 1:
             raise ConfigError("max_valid_per_object must be >= 1", got=self.max_valid_per_object)
+        if self.min_object_points < 3:
+            raise ConfigError(
+                "min_object_points must be >= 3 (principal axes need three points)",
+                got=self.min_object_points,
+            )
         for name in ("candidates", "footprint", "side"):
             max_width_m = getattr(self, name).max_width_m
             if max_width_m >= self.validation.pre_close_opening_m:
@@ -61,7 +77,9 @@ class ObjectGrasps:
         object_id: the object.
         valid: up to `max_valid_per_object` valid grasps, score descending, with IK solutions.
         n_candidates: candidates generated (and validated).
-        status_counts: candidates per validation status (all statuses present, zeros too).
+        status_counts: candidates per validation status (all statuses present, zeros too);
+            "too_few_points" is 1 when the cloud had fewer than `min_object_points` points
+            and no candidate was generated for it.
         blocked_by: blocking object id -> weight in (0, 1] (see `relations.py`).
     """
 
@@ -110,6 +128,9 @@ class GraspPlanner:
         for oid in sorted(points_by_id):
             rng = np.random.default_rng([seed, oid])  # independent of the other objects
             points = np.asarray(points_by_id[oid], float)
+            if len(points) < self.config.min_object_points:
+                out[oid] = _too_few_points(oid)
+                continue
             candidates = self._candidates(
                 points, np.asarray(normals_by_id[oid], float), table_z, envelope, reach, rng
             )
@@ -153,6 +174,13 @@ class GraspPlanner:
             ),
         ]
         return sorted(found, key=lambda c: -c.score)
+
+
+def _too_few_points(oid: int) -> ObjectGrasps:
+    """The outcome for an object whose cloud is too small to grasp."""
+    counts = {s: 0 for s in STATUSES}
+    counts["too_few_points"] = 1
+    return ObjectGrasps(oid, [], 0, counts, {})
 
 
 def _check_inputs(

@@ -4,10 +4,18 @@ The state space is the 7-D box of the arm's joint limits; a state is valid when
 `RobotCollision.is_valid` accepts it against a `CollisionScene` (obstacle points in a
 cKDTree, the table, the bin, an attached object, self-collision). Edges are checked at
 a fixed joint-space resolution so the hand moves about 1 cm between checks.
+
+Queries are reproducible: before each one, OMPL's seed generator is reseeded from a hash
+of the query (start, goal, obstacle points, clearances, attached object), so the same
+request gives the same path in any process. OMPL draws every planner's and sampler's seed
+from that generator (`ompl::RNG::setSeed`), and all of them are created inside the query.
+A query that runs into a time limit (RRTConnect's or the shortcutting budget) depends on
+the machine's speed and may still differ between runs.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass
 
@@ -32,18 +40,25 @@ class GlobalPlannerConfig:
 
     Attributes:
         time_limit_s: RRTConnect time budget per query [s].
-        simplify_time_s: path shortcutting/smoothing budget per query [s].
+        simplify_time_s: path shortcutting/smoothing budget per query [s]; a safety net
+            only, since a query that reaches it depends on the machine's speed.
         check_resolution_rad: longest joint-space step between state checks [rad]
             (Euclidean over 7 joints; 0.01 rad moves the hand about 1 cm at full reach).
         range_rad: RRTConnect extension length [rad]; 0 leaves OMPL's default.
         waypoint_step_rad: largest joint step between returned waypoints [rad].
+        seed: mixed into the per-query hash that seeds OMPL; 0 keeps OMPL's own random
+            seed (queries are then not reproducible).
+        max_shortcut_passes: shortcutting passes per query; a fixed count, not only the
+            time budget, keeps the result independent of the machine's speed.
     """
 
     time_limit_s: float = 2.0
-    simplify_time_s: float = 0.3
+    simplify_time_s: float = 1.0  # a safety net: the pass count below bounds the work
     check_resolution_rad: float = 0.01
     range_rad: float = 0.0
     waypoint_step_rad: float = 0.05
+    seed: int = 1  # any non-zero value makes queries reproducible
+    max_shortcut_passes: int = 4  # passes stop earlier once one shortens the path < 2 %
 
     def __post_init__(self) -> None:
         positive = ("time_limit_s", "check_resolution_rad", "waypoint_step_rad")
@@ -52,6 +67,8 @@ class GlobalPlannerConfig:
                 raise ConfigError(f"{name} must be > 0", field=name, value=getattr(self, name))
         if self.simplify_time_s < 0.0 or self.range_rad < 0.0:
             raise ConfigError("simplify_time_s and range_rad must be >= 0")
+        if self.seed < 0 or self.max_shortcut_passes < 0:
+            raise ConfigError("seed and max_shortcut_passes must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -136,6 +153,8 @@ class GlobalPlanner:
             q = np.fromiter((state[i] for i in range(7)), float, 7)
             return self.collision.is_valid(q, scene)
 
+        if self.config.seed:
+            _seed_ompl(query_seed(start, goal, scene, self.config.seed))
         space = ob.RealVectorStateSpace(7)
         bounds = ob.RealVectorBounds(7)
         for i in range(7):
@@ -172,7 +191,9 @@ class GlobalPlanner:
                 margin_m=scene.margin_m,
             )
         path = setup.getSolutionPath()
-        simplify_time_s = _shortcut(info, path, self.config.simplify_time_s)
+        simplify_time_s = _shortcut(
+            info, path, self.config.simplify_time_s, self.config.max_shortcut_passes
+        )
         vertices = np.array(
             [[path.getState(k)[i] for i in range(7)] for k in range(path.getStateCount())]
         )
@@ -185,8 +206,57 @@ class GlobalPlanner:
         )
 
 
-def _shortcut(info: ob.SpaceInformation, path: og.PathGeometric, budget_s: float) -> float:
-    """Drop redundant vertices and shortcut `path` in place until `budget_s` [s] is spent.
+def query_seed(start: np.ndarray, goal: np.ndarray, scene: CollisionScene, salt: int) -> int:
+    """A non-zero 32-bit seed from everything that defines one query.
+
+    Args:
+        start: start joints [rad], (7,).
+        goal: goal joints [rad], (7,).
+        scene: obstacles and clearances of the query.
+        salt: the planner's configured seed.
+    """
+    h = hashlib.blake2b(digest_size=8)
+    h.update(np.int64(salt).tobytes())
+    h.update(np.ascontiguousarray(start, np.float64).tobytes())
+    h.update(np.ascontiguousarray(goal, np.float64).tobytes())
+    if scene.tree is not None:
+        h.update(np.ascontiguousarray(scene.tree.data, np.float64).tobytes())
+    if scene.attached_hand_m is not None:
+        h.update(np.ascontiguousarray(scene.attached_hand_m, np.float64).tobytes())
+    numbers = (
+        scene.margin_m,
+        np.nan if scene.table_z_m is None else scene.table_z_m,
+        scene.table_margin_m,
+        scene.self_margin_m,
+        scene.finger_m,
+        scene.attached_radius_m,
+        float(scene.attached_vs_table),
+    )
+    h.update(np.array(numbers, np.float64).tobytes())
+    h.update(",".join(sorted(scene.exclude_links)).encode())
+    return int.from_bytes(h.digest(), "little") % (2**32 - 1) + 1
+
+
+def _seed_ompl(seed: int) -> None:
+    """Reseed OMPL's generator of RNG seeds; every RNG created afterwards follows from it.
+
+    OMPL logs an error when it is reseeded after its first RNG was created, because RNGs
+    that already exist keep their state; each query here creates its own, so the message
+    does not apply and is silenced for this call.
+    """
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        ou.RNG.setSeed(seed)
+    finally:
+        ou.setLogLevel(level)
+
+
+def _shortcut(
+    info: ob.SpaceInformation, path: og.PathGeometric, budget_s: float, max_passes: int
+) -> float:
+    """Drop redundant vertices and shortcut `path` in place, at most `max_passes` passes and
+    until `budget_s` [s] is spent.
 
     OMPL's `simplify` overruns its time limit by 2-4x here (each pass checks many long
     edges), so the passes run one by one and stop once a pass no longer shortens the path.
@@ -200,7 +270,9 @@ def _shortcut(info: ob.SpaceInformation, path: og.PathGeometric, budget_s: float
     simplifier = og.PathSimplifier(info)
     simplifier.reduceVertices(path)
     length = path.length()
-    while time.perf_counter() - t0 < budget_s:
+    for _ in range(max_passes):
+        if time.perf_counter() - t0 >= budget_s:
+            break
         simplifier.partialShortcutPath(path)
         simplifier.reduceVertices(path)
         if path.length() > 0.98 * length:

@@ -1,94 +1,47 @@
 """Pick plans: approach, grasp, extraction and deposition motions for one object.
 
-For each candidate grasp in order, four motions are planned; the first grasp for which
-all four succeed is returned, otherwise `PlanningFailed` lists what failed per grasp.
+For each candidate grasp in order, the five motions below are planned; the first grasp for
+which all succeed is returned, otherwise `PlanningFailed` lists what failed per grasp.
 
 1. approach: OMPL from the start to the pre-grasp, clear of every point (target included).
 2. grasp: straight hand line to the grasp pose; the target's points are left out so the
    fingers may touch it.
-3. extraction: straight lift along world z with the target attached to the hand.
-4. deposition: OMPL from the lift end to a hand-down pose above the bin, target attached.
+3. extraction: straight lift along world z with the target attached to the hand, at least
+   `lift_height_m` and as far as needed for the target's bottom to clear the tops of the
+   neighbours beside it (a box pulled from between taller boxes).
+4. deposition: OMPL from the lift end to a hand-down pose above the bin, target attached,
+   then straight down to release it just above what lies in the bin (`deposit.py`).
+5. retreat: the open hand straight up until its fingers are above the released object.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from protocol.errors import ConfigError, InvalidRequest, PlanningFailed
-from services.motion.cartesian import CartesianConfig, CartesianPlanner
-from services.motion.global_planner import GlobalPlanner, GlobalPlannerConfig
-from services.motion.scene import Grasp, PickScene, attach, bin_from_description, checked_grasp
-from services.motion.timing import TimingConfig, time_parameterize
+from protocol.errors import InvalidRequest, PlanningFailed
+from services.motion.cartesian import CartesianPlanner
+from services.motion.deposit import DepositLimits, plan_deposit, retreat_m
+from services.motion.global_planner import GlobalPlanner
+from services.motion.pick_config import PickConfig
+from services.motion.scene import (
+    Grasp,
+    PickScene,
+    attach,
+    bin_from_description,
+    checked_grasp,
+    neighbour_top_z,
+)
+from services.motion.timing import time_parameterize
 from services.robot.collision import CollisionScene, RobotCollision
 from services.robot.kinematics import fk_hand, seeds_toward, solve_ik_multi
 from services.robot.model import RobotModel
 
+__all__ = ["PickConfig", "PickPlan", "PickPlanner", "Segment"]
+
 GripperAction = str  # "none" | "close" | "open"
-
-
-@dataclass(frozen=True)
-class PickConfig:
-    """Everything a pick plan is allowed to spend and must keep clear.
-
-    Attributes:
-        approach_time_limit_s: OMPL budget of the approach query [s].
-        deposit_time_limit_s: OMPL budget of the deposition query [s].
-        move_time_limit_s: OMPL budget of a `plan_to` query [s].
-        margin_m: clearance from scene points and bin in the global motions [m].
-        table_margin_m: clearance above the table in the global motions [m].
-        grasp_margin_m: clearance from non-target points in the grasp and lift lines [m].
-        grasp_table_margin_m: clearance above the table of the fingers near the grasp [m].
-        attached_radius_m: sphere radius around each attached-object point [m].
-        attached_voxel_m: voxel size the attached cloud is thinned to [m].
-        pregrasp_distance_m: pre-grasp offset back along hand z, used when none is given [m].
-        lift_height_m: extraction lift along world z [m].
-        place_height_m: hand height above the bin floor at the place pose [m].
-        place_clearance_m: attached object's bottom above the bin walls at the place [m].
-        release_height_m: attached object's bottom above the bin floor at release [m].
-        bin_point_spacing_m: sampling of the bin surfaces as obstacle points [m].
-        contact_m: neighbour points this close to the target [m] and not above its top
-            count as side contact and are ignored during the lift (which separates them).
-        planner: OMPL settings (its time limit is overridden per query).
-        cartesian: straight-line tracking settings.
-        timing: velocity/acceleration scaling of every segment.
-    """
-
-    approach_time_limit_s: float = 2.0  # a few s per pick overall (motion brief)
-    deposit_time_limit_s: float = 2.0  # same budget as the approach
-    move_time_limit_s: float = 2.0  # observe/home moves are usually in free space
-    margin_m: float = 0.01  # 1 cm over the point cloud's noise and capsule padding
-    table_margin_m: float = 0.01  # same as margin_m
-    grasp_margin_m: float = 0.003  # fingers pass close to neighbours by design
-    grasp_table_margin_m: float = 0.0  # finger capsules reach 1.5 cm past the TCP
-    attached_radius_m: float = 0.005  # half the attached voxel size
-    attached_voxel_m: float = 0.01  # ~1 cm sampling keeps a 2000-point object < 200
-    pregrasp_distance_m: float = 0.10  # grasp approach length (motion brief)
-    lift_height_m: float = 0.15  # extraction lift (motion brief)
-    place_height_m: float = 0.25  # hand over the bin floor (motion brief)
-    place_clearance_m: float = 0.03  # object bottom over the bin walls
-    release_height_m: float = 0.03  # object bottom over the bin floor (or contents) at release
-    bin_point_spacing_m: float = 0.01  # below 2 x the thinnest capsule radius (1.5 cm)
-    contact_m: float = 0.01  # touching neighbours in clutter, at cloud resolution
-    planner: GlobalPlannerConfig = field(default_factory=GlobalPlannerConfig)
-    cartesian: CartesianConfig = field(default_factory=CartesianConfig)
-    timing: TimingConfig = field(default_factory=TimingConfig)
-
-    def __post_init__(self) -> None:
-        for name in (
-            "approach_time_limit_s",
-            "deposit_time_limit_s",
-            "move_time_limit_s",
-            "attached_voxel_m",
-            "lift_height_m",
-            "place_height_m",
-            "bin_point_spacing_m",
-            "pregrasp_distance_m",
-        ):
-            if getattr(self, name) <= 0.0:
-                raise ConfigError(f"{name} must be > 0", field=name, value=getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -145,6 +98,15 @@ class PickPlanner:
         self.collision = RobotCollision(robot)
         self.global_planner = GlobalPlanner(robot, self.collision, config.planner)
         self.cartesian = CartesianPlanner(robot, self.collision, config.cartesian)
+        self._deposit_limits = DepositLimits(
+            place_height_m=config.place_height_m,
+            place_clearance_m=config.place_clearance_m,
+            release_height_m=config.release_height_m,
+            fill_margin_m=config.fill_margin_m,
+            fill_step_m=config.fill_step_m,
+            grid_n=config.place_grid_n,
+            max_tries=config.max_place_tries,
+        )
 
     def _timed(self, name: str, q_rad: np.ndarray, gripper: GripperAction, t0: float) -> Segment:
         timed = time_parameterize(q_rad, self.robot.velocity_limit_rad_s, self.config.timing)
@@ -286,7 +248,7 @@ class PickPlanner:
             attached_vs_table=False,
         )
         T_lift = T_world_hand.copy()
-        T_lift[2, 3] += cfg.lift_height_m
+        T_lift[2, 3] += self._lift_m(scene)
         lift = self._cartesian("extraction", line[-1], T_lift, lift_scene)
         lift_seg = self._timed("extraction", lift, "none", t0)
 
@@ -298,34 +260,49 @@ class PickPlanner:
             attached_hand_m=attached,
             attached_radius_m=cfg.attached_radius_m,
         )
-        q_place = self._place_q(lift[-1], attached, scene, carry)
-        deposit = self._global("deposition", lift[-1], q_place, carry, cfg.deposit_time_limit_s)
-        # Lower the object into the bin so that it is released just above the floor
+        # Lowered into the bin, the object is released just above what lies under it
         # (dropped from above the walls, a tall object topples out of the bin).
-        lower_m = self._lowering_m(q_place, attached, scene.bin_fill_z_m)
-        # Inside the bin the table plane does not extend there; the bin's walls and floor
-        # are obstacle points of the scene, so only the table check is dropped.
-        in_bin = replace(carry, table_z_m=None)
-        if lower_m > 0.0:
-            down = self._cartesian_offset("deposition", q_place, -lower_m, in_bin)
-            deposit = np.vstack([deposit, down[1:]])
+        release = plan_deposit(
+            self.robot,
+            self.collision,
+            self.cartesian,
+            lift[-1],
+            attached,
+            scene,
+            carry,
+            self._deposit_limits,
+        )
+        deposit = self._global(
+            "deposition", lift[-1], release.q_place_rad, carry, cfg.deposit_time_limit_s
+        )
+        deposit = np.vstack([deposit, release.q_lower_rad[1:]])
         deposit_seg = self._timed("deposition", deposit, "open", t0)
 
         t0 = time.perf_counter()
-        segments = [approach_seg, grasp_seg, lift_seg, deposit_seg]
-        if lower_m > 0.0:
-            retreat_scene = replace(free, tree=scene.others_tree, table_z_m=None)
-            up = self._cartesian_offset("retreat", deposit[-1], lower_m, retreat_scene)
-            segments.append(self._timed("retreat", up, "none", t0))
-        return tuple(segments)
+        up_m = retreat_m(
+            release.lower_m,
+            attached,
+            cfg.attached_radius_m,
+            self.collision.finger_tip_m,
+            cfg.retreat_clearance_m,
+        )
+        # Inside the bin the table plane does not extend there; the bin's walls and floor
+        # are obstacle points of the scene, so only the table check is dropped.
+        released = replace(free, tree=scene.others_tree, table_z_m=None)
+        up = self._cartesian_offset("retreat", deposit[-1], up_m, released)
+        retreat_seg = self._timed("retreat", up, "none", t0)
+        return approach_seg, grasp_seg, lift_seg, deposit_seg, retreat_seg
 
-    def _lowering_m(self, q_place: np.ndarray, attached_hand_m: np.ndarray, fill_z: float) -> float:
-        """How far [m] to lower the hand from the place pose to release the object just
-        above the bin floor or the highest object already in the bin (`fill_z` [m])."""
-        hand_z = float(fk_hand(self.robot, q_place)[2, 3])
-        hang_m = float(attached_hand_m[:, 2].max()) + self.config.attached_radius_m
-        bottom_above_fill = hand_z - hang_m - fill_z
-        return max(0.0, bottom_above_fill - self.config.release_height_m)
+    def _lift_m(self, scene: PickScene) -> float:
+        """Extraction length [m]: `lift_height_m`, or more until the target's bottom clears
+        the neighbours beside it by the carry clearance (capped at `max_lift_height_m`)."""
+        cfg = self.config
+        reach_m = cfg.attached_radius_m + cfg.margin_m + cfg.lift_clearance_m
+        top_z = neighbour_top_z(scene.target_m, scene.others_tree, reach_m)
+        if top_z is None:
+            return cfg.lift_height_m
+        needed_m = top_z + reach_m - float(scene.target_m[:, 2].min())
+        return float(np.clip(needed_m, cfg.lift_height_m, cfg.max_lift_height_m))
 
     def _cartesian_offset(self, name, start_q, up_m: float, scene) -> np.ndarray:
         """Joint path moving the hand vertically by `up_m` [m] (negative = down)."""
@@ -350,32 +327,3 @@ class PickPlanner:
             return self.cartesian.line(start_q, T_world_goal, scene).q_rad
         except PlanningFailed as exc:
             raise PlanningFailed(f"{name}: {exc.message}", **exc.evidence) from exc
-
-    def _place_q(self, lift_q, attached_hand_m, pick_scene: PickScene, scene) -> np.ndarray:
-        """A collision-free hand-down configuration above the least-filled spot of the bin."""
-        cfg = self.config
-        bin_box, spot = pick_scene.bin_box, pick_scene.place_xy_m
-        floor_z = bin_box.centre_m[2]
-        hang_m = float(attached_hand_m[:, 2].max()) + cfg.attached_radius_m
-        hand_z = max(
-            floor_z + cfg.place_height_m,
-            floor_z + bin_box.wall_height_m + cfg.place_clearance_m + hang_m,
-        )
-        x_lift = fk_hand(self.robot, lift_q)[:3, 0]
-        yaw0 = float(np.arctan2(x_lift[1], x_lift[0]))
-        seeds = [lift_q, *seeds_toward(self.robot, bin_box.centre_m)]
-        tried = []
-        for yaw in yaw0 + np.array([0.0, np.pi / 2, -np.pi / 2, np.pi]):
-            c, s = np.cos(yaw), np.sin(yaw)
-            T = np.eye(4)
-            T[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])  # z down
-            T[:3, 3] = [spot[0], spot[1], hand_z]
-            q = solve_ik_multi(self.robot, T, seeds)
-            if q is not None and self.collision.is_valid(q, scene):
-                return q
-            tried.append("no IK" if q is None else self.collision.diagnose(q, scene))
-        raise PlanningFailed(
-            "deposition: no collision-free place pose above the bin",
-            hand_z_m=round(hand_z, 3),
-            tried=tried,
-        )

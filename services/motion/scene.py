@@ -51,6 +51,11 @@ class BinBox:
             raise InvalidRequest("bin size and wall height must be > 0", size=size_m.tolist())
         return cls(centre_m, size_m[:2].copy(), float(wall_height_m))
 
+    def inside_xy(self, points: np.ndarray) -> np.ndarray:
+        """Boolean (N,) mask of the points [m], (N, 3), over the inner floor."""
+        half = 0.5 * self.inner_size_m
+        return np.all(np.abs(points[:, :2] - self.centre_m[:2]) <= half, axis=1)
+
     def surface_points(self, spacing_m: float = 0.01) -> np.ndarray:
         """Points on the four walls and the floor, at most `spacing_m` [m] apart, (N, 3)."""
         hx, hy = self.inner_size_m / 2.0
@@ -74,9 +79,6 @@ class BinBox:
         return np.concatenate(walls) + np.array([cx, cy, z0])
 
 
-BIN_SPOT_MARGIN_M = 0.04  # seen points this far around a release spot count as its fill [m]
-
-
 @dataclass(frozen=True)
 class PickScene:
     """The obstacle subsets one pick request is planned against.
@@ -88,8 +90,8 @@ class PickScene:
         lift_tree: `others_tree` less the neighbour points touching the target from the
             side or below, which the vertical lift separates from it (extraction).
         bin_box: the deposit bin.
-        bin_fill_z_m: height of the highest seen point inside the bin (its floor if empty),
-            so that a deposit is released above what already lies there [m].
+        bin_contents_m: the non-target object points over the bin's inner floor [m],
+            (K, 3): what a deposit must be released above.
     """
 
     target_m: np.ndarray
@@ -97,8 +99,7 @@ class PickScene:
     others_tree: cKDTree | None
     lift_tree: cKDTree | None
     bin_box: BinBox | None
-    bin_fill_z_m: float = 0.0
-    place_xy_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    bin_contents_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @classmethod
     def build(
@@ -114,13 +115,13 @@ class PickScene:
     ) -> PickScene:
         """Validate the clouds and build the trees; `object_id` None means no target.
 
-        With `table_z_m`, each cloud is extended into columns down to the table: one camera
-        sees only an object's top and front, and what lies below a seen surface of an
-        object on the table is that object (or something it rests on).
+        With `table_z_m`, each cloud is extended into columns down to the table, and over
+        the bin's inner floor down to that floor: one camera sees only an object's top and
+        front, and what lies below a seen surface is that object (or what it rests on).
         """
         clouds = checked_clouds(points_by_id)
         if table_z_m is not None:
-            clouds = {k: extrude_to(c, table_z_m, column_step_m) for k, c in clouds.items()}
+            clouds = {k: _extrude(c, table_z_m, bin_box, column_step_m) for k, c in clouds.items()}
         if object_id is not None and object_id not in clouds:
             raise NotFound(
                 "no points for the object to pick", object_id=object_id, known=sorted(clouds)
@@ -128,40 +129,43 @@ class PickScene:
         extra = [] if bin_box is None else [bin_box.surface_points(bin_spacing_m)]
         if object_id is None:
             tree = _tree([*clouds.values(), *extra])
-            spot, fill = _bin_fill_z(list(clouds.values()), bin_box)
-            return cls(np.zeros((0, 3)), tree, tree, tree, bin_box, fill, spot)
+            contents = _over_bin(list(clouds.values()), bin_box)
+            return cls(np.zeros((0, 3)), tree, tree, tree, bin_box, contents)
         target = clouds[object_id]
         others = [c for k, c in clouds.items() if k != object_id]
-        spot, fill = _bin_fill_z(others, bin_box)
         return cls(
             target,
             _tree([*others, target, *extra]),
             _tree([*others, *extra]),
             _tree([*_apart_from(others, target, contact_m), *extra]),
             bin_box,
-            fill,
-            spot,
+            _over_bin(others, bin_box),
         )
 
 
-def _bin_fill_z(clouds: list[np.ndarray], bin_box: BinBox | None) -> tuple[np.ndarray, float]:
-    """Where to release into the bin: the least-filled of a 3x3 grid of spots over the inner
-    floor, and the height of the highest seen point around it (the floor if none) [m]."""
+def _over_bin(clouds: list[np.ndarray], bin_box: BinBox | None) -> np.ndarray:
+    """The points of `clouds` over the bin's inner floor [m], (K, 3)."""
+    if bin_box is None or not clouds:
+        return np.zeros((0, 3))
+    points = np.vstack(clouds)
+    return points[bin_box.inside_xy(points)]
+
+
+def _extrude(
+    points: np.ndarray, table_z_m: float, bin_box: BinBox | None, step_m: float
+) -> np.ndarray:
+    """`extrude_to` the table, and the points over the bin's inner floor to that floor."""
     if bin_box is None:
-        return np.zeros(2), 0.0
-    floor = float(bin_box.centre_m[2])
-    half = 0.5 * bin_box.inner_size_m[:2]
-    pts = np.vstack(clouds) if clouds else np.zeros((0, 3))
-    best = (np.inf, 0.0, bin_box.centre_m[:2].copy())
-    for fx in (0.0, -0.5, 0.5):
-        for fy in (0.0, -0.5, 0.5):
-            spot = bin_box.centre_m[:2] + np.array([fx, fy]) * half
-            near = np.all(np.abs(pts[:, :2] - spot) <= 0.5 * half + BIN_SPOT_MARGIN_M, axis=1)
-            fill = max(floor, float(pts[near, 2].max())) if near.any() else floor
-            off_centre = abs(fx) + abs(fy)
-            if (fill, off_centre) < best[:2]:
-                best = (fill, off_centre, spot)
-    return best[2], best[0]
+        return extrude_to(points, table_z_m, step_m)
+    inside = bin_box.inside_xy(points)
+    if not inside.any():
+        return extrude_to(points, table_z_m, step_m)
+    return np.vstack(
+        [
+            extrude_to(points[~inside], table_z_m, step_m),
+            extrude_to(points[inside], float(bin_box.centre_m[2]), step_m),
+        ]
+    )
 
 
 def checked_clouds(points_by_id: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
@@ -241,3 +245,26 @@ def extrude_to(points: np.ndarray, floor_z_m: float, step_m: float) -> np.ndarra
     column = tops[idx].copy()
     column[:, 2] = tops[idx, 2] - (k + 1) * step_m
     return np.vstack([points, column])
+
+
+def neighbour_top_z(target: np.ndarray, tree: cKDTree | None, reach_m: float) -> float | None:
+    """Highest obstacle point within `reach_m` [m] horizontally of any target point [m].
+
+    What a vertical lift must clear before the target can move sideways: the tops of the
+    neighbours beside it (and anything above it). None when nothing is that close.
+
+    Args:
+        target: the target's world-frame points [m], (N, 3).
+        tree: obstacle points [m] (the target's own points left out), or None.
+        reach_m: horizontal distance that counts as beside [m].
+    """
+    if tree is None or len(target) == 0:
+        return None
+    points = tree.data
+    lo, hi = target[:, :2].min(axis=0) - reach_m, target[:, :2].max(axis=0) + reach_m
+    boxed = points[np.all((points[:, :2] >= lo) & (points[:, :2] <= hi), axis=1)]
+    if len(boxed) == 0:
+        return None
+    dist, _ = cKDTree(target[:, :2]).query(boxed[:, :2], k=1, distance_upper_bound=reach_m)
+    beside = boxed[np.isfinite(dist)]
+    return float(beside[:, 2].max()) if len(beside) else None

@@ -74,6 +74,12 @@ class RobotCollision:
 
     Args:
         robot: the shared robot model; its `capsules` geometry defines the shapes.
+
+    Attributes:
+        radius_m: capsule radii [m], (K,).
+        capsule_links: the link of each capsule, (K,).
+        finger_tip_m: how far the finger capsules reach along hand z (the approach axis)
+            from the `panda_hand` origin, their radius included [m].
     """
 
     def __init__(self, robot: RobotModel) -> None:
@@ -111,6 +117,11 @@ class RobotCollision:
         self._pair_bound_m = (
             self._pair_gap_m + half_length[self._pair_i] + half_length[self._pair_j]
         )
+        # Reach of the finger capsules along hand z (approach), from one FK at home.
+        a_w, b_w, hand = self._fk(np.asarray(robot.spec.home_q, float), 0.04)
+        fingers = np.isin(links, list(FINGER_LINKS))
+        ends = np.concatenate([a_w[fingers], b_w[fingers]]) - hand[:3, 3]
+        self.finger_tip_m = float(np.max(ends @ hand[:3, 2]) + np.max(self.radius_m[fingers]))
 
     def link_mask(self, links: Iterable[str]) -> np.ndarray:
         """Boolean (K,) mask of the capsules that belong to `links`."""

@@ -98,3 +98,12 @@ def test_bad_inputs_raise_invalid_request(envelope) -> None:
         CandidateConfig(friction_cone_deg=95.0)
     with pytest.raises(ConfigError):
         CandidateConfig(min_width_m=0.08, max_width_m=0.07)
+
+
+def test_two_point_cloud_gives_its_pair_without_crashing(envelope) -> None:
+    """Two points (fewer than three principal axes) give only their own antipodal pair."""
+    points = np.array([[0.5, 0.0, 0.02], [0.5, 0.03, 0.02]])
+    normals = np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    candidates = _generate(points, normals, envelope)
+    assert candidates
+    assert all(c.width_m == pytest.approx(0.03) for c in candidates)

@@ -146,3 +146,16 @@ def test_single_view_walled_in_box_is_blocked_by_its_walls(planner, make_single_
     assert grasps.valid == [] and grasps.status_counts["blocked"] >= 10
     assert set(grasps.blocked_by) == {2, 3, 4}
     assert all(0.0 < w <= 1.0 for w in grasps.blocked_by.values())
+
+
+def test_too_few_points_are_counted_not_grasped(planner, make_scene) -> None:
+    """An object with a handful of points (an image-edge sliver) is skipped with a count."""
+    points, normals = make_scene([((0.05, 0.05, 0.10), (0.5, 0.0, 0.05))])
+    points[2] = np.array([[0.45, 0.2, 0.02], [0.45, 0.23, 0.02]])
+    normals[2] = np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    result = planner.plan(points, normals, 0.0, seed=0)
+    sliver = result[2]
+    assert sliver.valid == [] and sliver.n_candidates == 0 and sliver.blocked_by == {}
+    assert sliver.status_counts["too_few_points"] == 1
+    assert sum(sliver.status_counts.values()) == 1
+    assert result[1].status_counts["too_few_points"] == 0 and len(result[1].valid) == 10

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from protocol.errors import InvalidRequest, PlanningFailed
-from services.motion.global_planner import GlobalPlanner, GlobalPlannerConfig
+from services.motion.global_planner import GlobalPlanner, GlobalPlannerConfig, query_seed
 from services.motion.timing import densify
 from services.robot.collision import CollisionScene, RobotCollision
 from services.robot.model import load_robot
@@ -65,3 +65,29 @@ def test_out_of_limits_start_is_invalid_request(setup):
     with pytest.raises(InvalidRequest) as info:
         planner.plan(bad, goal, scene)
     assert info.value.evidence["joints"] == [3]
+
+
+def test_same_query_same_path_and_seed_changes_it(setup):
+    """A query is reproducible from its inputs; another configured seed gives another path."""
+    robot, collision, planner, start, goal, _, scene = setup
+    a, b = planner.plan(start, goal, scene), planner.plan(start, goal, scene)
+    assert np.array_equal(a.q_rad, b.q_rad) and a.state_checks == b.state_checks
+    other = GlobalPlanner(robot, collision, GlobalPlannerConfig(time_limit_s=5.0, seed=2))
+    assert not np.array_equal(other.plan(start, goal, scene).q_rad, a.q_rad)
+
+
+def test_query_seed_depends_on_every_input(setup):
+    """Start, goal, obstacles and margins each change the OMPL seed; it is never 0."""
+    _, _, _, start, goal, tree, scene = setup
+    base = query_seed(start, goal, scene, 1)
+    moved = start.copy()
+    moved[3] += 1e-6
+    variants = [
+        query_seed(moved, goal, scene, 1),
+        query_seed(start, moved, scene, 1),
+        query_seed(start, goal, CollisionScene(tree=cKDTree(tree.data[1:]), margin_m=MARGIN_M), 1),
+        query_seed(start, goal, CollisionScene(tree=tree, margin_m=0.03), 1),
+        query_seed(start, goal, scene, 2),
+    ]
+    assert base == query_seed(start, goal, scene, 1) and base > 0
+    assert len({base, *variants}) == 6

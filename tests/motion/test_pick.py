@@ -133,3 +133,58 @@ def test_plan_to_named_pose(setup):
     assert segment.name == "move" and segment.gripper_after == "none"
     assert np.allclose(segment.q_rad[0], home) and np.allclose(segment.q_rad[-1], goal)
     assert segment.times_s[-1] > 0.0
+
+
+DEMO_BIN = ([0.35, -0.64, -0.12], [0.32, 0.30], 0.20)  # the demo cell's deeper bin [m]
+TURNED_DOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # closing along x
+
+
+def _solid_box(lo, hi, step_m: float = 0.01) -> np.ndarray:
+    """Points filling the axis-aligned box `lo`..`hi` [m] on a `step_m` grid, (N, 3)."""
+    axes = [np.arange(a, b + 1e-9, step_m) for a, b in zip(lo, hi, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _grasp_at(robot, R, tcp_xyz):
+    """(T_world_hand, q_grasp, None, width_m) with the TCP at `tcp_xyz` [m]."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(tcp_xyz) - robot.spec.hand.tcp_offset_m * R[:, 2]
+    return T, solve_ik_multi(robot, T, seeds_toward(robot, T[:3, 3])), None, 0.08
+
+
+def test_lift_clears_the_neighbours_beside(setup):
+    """A 16 cm box between two as tall, 5 mm away, is lifted until its bottom clears their
+    tops by the carry clearance; the old fixed 15 cm lift left it between them."""
+    robot, planner, home, _ = setup
+    points = {
+        1: _solid_box([0.475, -0.025, 0.0], [0.525, 0.025, 0.16]),
+        2: _solid_box([0.475, 0.03, 0.0], [0.525, 0.08, 0.16]),
+        3: _solid_box([0.475, -0.08, 0.0], [0.525, -0.03, 0.16]),
+    }
+    grasp = _grasp_at(robot, TURNED_DOWN, [0.5, 0.0, 0.147])
+    plan = planner.plan(home, [grasp], 1, points, 0.0, DEMO_BIN)
+    cfg = planner.config
+    lift_m = fk_hand(robot, plan.segments[2].q_rad[-1])[2, 3] - grasp[0][2, 3]
+    assert lift_m >= 0.16 + cfg.margin_m + cfg.attached_radius_m  # bottom (z = 0) over tops
+    assert lift_m <= cfg.max_lift_height_m + 2e-3
+    with pytest.raises(PlanningFailed) as info:  # the fixed 15 cm lift of before
+        PickPlanner(robot, PickConfig(max_lift_height_m=0.15)).plan(
+            home, [grasp], 1, points, 0.0, DEMO_BIN
+        )
+    assert "deposition: start configuration is in collision" in info.value.evidence["failures"][0]
+
+
+def test_unreachable_least_filled_spot_is_passed_over(setup):
+    """When the emptiest part of the bin reaches into its far corner, out of reach at the
+    place height, the deposit goes to the reachable part of that empty floor instead."""
+    robot, planner, home, points = setup
+    contents = _solid_box([0.19, -0.79, -0.12], [0.51, -0.49, -0.04], step_m=0.02)
+    empty = (contents[:, 0] > 0.31) & (contents[:, 1] < -0.60)
+    scene = {**points, 9: contents[~empty]}
+    plan = planner.plan(home, [top_down_grasp(robot, [0.5, 0.0, 0.03])], 0, scene, 0.0, DEMO_BIN)
+    T_release = fk_hand(robot, plan.segments[3].q_rad[-1])
+    assert T_release[0, 3] > 0.31 and T_release[1, 3] < -0.60  # over the empty floor
+    assert np.hypot(T_release[0, 3] - 0.43, T_release[1, 3] + 0.715) > 0.03  # not the corner
+    hang_m = 0.03 + robot.spec.hand.tcp_offset_m + planner.config.attached_radius_m
+    assert T_release[2, 3] - hang_m < DEMO_BIN[0][2] + DEMO_BIN[2]  # lowered below the walls

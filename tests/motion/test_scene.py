@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from protocol.errors import InvalidRequest, NotFound
-from services.motion.scene import BinBox, PickScene, attach
+from services.motion.scene import BinBox, PickScene, attach, neighbour_top_z
 
 
 def test_bin_surface_points_cover_walls_and_floor():
@@ -48,3 +48,28 @@ def test_attach_expresses_points_in_hand_frame():
     assert len(hand) == 2
     assert np.allclose(hand[0], [0.002, 0.0, 0.102])
     assert np.allclose(hand[-1], [0.025, 0.0, 0.125])
+
+
+def test_clouds_over_the_bin_extrude_to_its_floor():
+    """A seen top over the bin gets a column to the bin floor, one on the table to the table."""
+    box = BinBox.from_description([0.35, -0.62, -0.12], [0.30, 0.26], 0.20)
+    in_bin = np.array([[0.35, -0.62, 0.05]])
+    on_table = np.array([[0.5, 0.0, 0.05]])
+    scene = PickScene.build(
+        {1: on_table, 2: in_bin}, 1, box, bin_spacing_m=0.01, contact_m=0.01, table_z_m=0.0
+    )
+    contents = scene.bin_contents_m
+    assert contents[:, 2].min() == pytest.approx(-0.12, abs=0.01)
+    assert np.allclose(contents[:, :2], [0.35, -0.62])
+    assert scene.target_m[:, 2].min() == pytest.approx(0.0, abs=0.01)
+
+
+def test_neighbour_top_is_the_highest_point_beside_the_target():
+    """Points within the reach beside the target count, farther ones do not."""
+    target = np.array([[0.5, 0.0, z] for z in np.linspace(0.0, 0.1, 11)])
+    beside = np.array([[0.52, 0.0, 0.18]])  # 2 cm beside, taller
+    far = np.array([[0.6, 0.0, 0.5]])
+    tree = cKDTree(np.concatenate([beside, far]))
+    assert neighbour_top_z(target, tree, 0.025) == pytest.approx(0.18)
+    assert neighbour_top_z(target, tree, 0.01) is None
+    assert neighbour_top_z(target, None, 0.025) is None

@@ -105,3 +105,8 @@ def test_attached_object_moves_with_hand(robot, collision, home):
     carried = CollisionScene(tree=tree, margin_m=0.01, attached_hand_m=attached_hand)
     assert not collision.is_valid(home, carried)
     assert collision.diagnose(home, carried)["attached_points_m"] < 0.01
+
+
+def test_finger_tip_reach_matches_the_capsule_urdf(collision) -> None:
+    """The finger capsules end 10.34 cm along the approach, 1.5 cm radius beyond that."""
+    assert collision.finger_tip_m == pytest.approx(0.1034 + 0.015, abs=1e-4)
