@@ -172,6 +172,11 @@ class GlobalPlanner:
             start_state[i] = float(start[i])
             goal_state[i] = float(goal[i])
         setup.setStartAndGoalStates(start_state, goal_state)
+        direct = densify(np.stack([start, goal]), self.config.check_resolution_rad)
+        if all(self.collision.is_valid(q, scene) for q in direct[1:-1]):
+            # The straight joint-space segment is free: no sampling, no detour.
+            path = densify(np.stack([start, goal]), self.config.waypoint_step_rad)
+            return JointPath(path, 0.0, 0.0, len(direct) - 2)
         planner = og.RRTConnect(info)
         if self.config.range_rad > 0.0:
             planner.setRange(self.config.range_rad)

@@ -84,6 +84,9 @@ class PickPlan:
     planning_time_s: float
 
 
+CARRYING = ("extraction", "deposition")  # segments that move with the object in the hand
+
+
 class PickPlanner:
     """Plans picks and plain moves for one robot.
 
@@ -109,7 +112,15 @@ class PickPlanner:
         )
 
     def _timed(self, name: str, q_rad: np.ndarray, gripper: GripperAction, t0: float) -> Segment:
-        timed = time_parameterize(q_rad, self.robot.velocity_limit_rad_s, self.config.timing)
+        timing = self.config.timing
+        if name in CARRYING:
+            f = self.config.carry_speed_factor
+            timing = replace(
+                timing,
+                velocity_scale=timing.velocity_scale * f,
+                acceleration_scale=timing.acceleration_scale * f,
+            )
+        timed = time_parameterize(q_rad, self.robot.velocity_limit_rad_s, timing)
         return Segment(name, timed.times_s, timed.q_rad, gripper, time.perf_counter() - t0)
 
     def _scene(self, points_by_id, object_id, bin_description, table_z) -> PickScene:
@@ -142,8 +153,33 @@ class PickPlanner:
         planner = GlobalPlanner(
             self.robot, self.collision, replace(cfg.planner, time_limit_s=cfg.move_time_limit_s)
         )
-        path = planner.plan(start_q, goal_q, scene)
-        return self._timed("move", path.q_rad, "none", t0)
+        escape = self._escape_up(np.asarray(start_q, float), scene)
+        path = planner.plan(escape[-1], goal_q, scene)
+        return self._timed("move", np.vstack([escape[:-1], path.q_rad]), "none", t0)
+
+    def _escape_up(self, start_q: np.ndarray, scene: CollisionScene) -> np.ndarray:
+        """Joint path raising the hand straight up until `scene` is clear (just `start_q`
+        when it already is). A start in contact happens after a release into the bin: the
+        open fingers still reach among what lies there, which the scene sees only in part.
+
+        Raises:
+            PlanningFailed: still in collision `max_escape_m` [m] higher.
+        """
+        if self.collision.is_valid(start_q, scene):
+            return start_q[None, :]
+        free = CollisionScene(tree=None, margin_m=0.0, table_z_m=None)  # self-collision only
+        step, cfg = 0.02, self.config
+        path = start_q[None, :]
+        for _ in range(round(cfg.max_escape_m / step)):
+            up = self.cartesian.offset(path[-1], np.array([0.0, 0.0, step]), free, frame="world")
+            path = np.vstack([path, up.q_rad[1:]])
+            if self.collision.is_valid(path[-1], scene):
+                return path
+        raise PlanningFailed(
+            "move: the start is in collision and stays so when the hand is raised",
+            max_escape_m=cfg.max_escape_m,
+            clearance_m=self.collision.diagnose(path[-1], scene),
+        )
 
     def plan(
         self,

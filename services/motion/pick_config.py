@@ -31,6 +31,10 @@ class PickConfig:
             end of the lift, beyond `margin_m` and `attached_radius_m` [m].
         place_height_m: hand height above the bin floor at the place pose [m].
         place_clearance_m: attached object's bottom above the bin walls at the place [m].
+        max_escape_m: how far [m] `plan_to` raises the hand first when its start is in
+            collision (after a release among objects in the bin).
+        carry_speed_factor: factor on the velocity and acceleration scales during extraction
+            and deposition: a tall object held at its top swings about the closing axis.
         release_height_m: attached object's bottom above the bin floor, or the contents
             under it, at release [m].
         fill_margin_m: bin contents this far beside a deposit's footprint, beyond the
@@ -64,6 +68,8 @@ class PickConfig:
     place_height_m: float = 0.25  # hand over the bin floor (motion brief)
     place_clearance_m: float = 0.03  # object bottom over the bin walls
     release_height_m: float = 0.03  # object bottom over the bin floor (or contents) at release
+    max_escape_m: float = 0.30  # how far a move may first raise a hand that starts in contact
+    carry_speed_factor: float = 0.5  # velocity and acceleration scale while holding an object
     fill_margin_m: float = 0.01  # one cloud voxel-and-a-half around the footprint
     fill_step_m: float = 0.01  # cloud resolution: nearer spots win within it
     place_grid_n: int = 7  # ~5 cm apart in a 30 cm bin, about one object footprint
@@ -86,9 +92,12 @@ class PickConfig:
             "place_height_m",
             "bin_point_spacing_m",
             "pregrasp_distance_m",
+            "max_escape_m",
         ):
             if getattr(self, name) <= 0.0:
                 raise ConfigError(f"{name} must be > 0", field=name, value=getattr(self, name))
+        if not 0.0 < self.carry_speed_factor <= 1.0:
+            raise ConfigError("carry_speed_factor must be in (0, 1]", value=self.carry_speed_factor)
         if self.max_lift_height_m < self.lift_height_m:
             raise ConfigError(
                 "max_lift_height_m must be >= lift_height_m",

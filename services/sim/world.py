@@ -23,8 +23,8 @@ from services.sim.scene import BoxShape, CylinderShape, ObjectSpec, Scene
 TIMESTEP_S = 0.002
 CAMERA_NAME = "scene_camera"
 CAMERA_POS_M = (-0.25, 0.0, 0.90)
-CAMERA_TARGET_M = (0.60, 0.0, 0.0)
-CAMERA_FOVY_DEG = 50.0
+CAMERA_TARGET_M = (0.55, -0.22, 0.0)  # table and the whole bin in view
+CAMERA_FOVY_DEG = 55.0
 HIDDEN_GROUP = 3
 
 # Arm position servos, per joint [N m / rad] (damping kv = kp / 10), after MuJoCo Menagerie.

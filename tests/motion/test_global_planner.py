@@ -91,3 +91,14 @@ def test_query_seed_depends_on_every_input(setup):
     ]
     assert base == query_seed(start, goal, scene, 1) and base > 0
     assert len({base, *variants}) == 6
+
+
+def test_free_straight_segment_is_taken_without_sampling(setup):
+    """With nothing in the way the path is the straight joint-space segment, checked densely."""
+    _, _, planner, start, goal, _, _ = setup
+    path = planner.plan(start, goal, CollisionScene(tree=None, margin_m=MARGIN_M))
+    direction = (goal - start) / np.linalg.norm(goal - start)
+    offsets = path.q_rad - start
+    assert np.allclose(offsets - np.outer(offsets @ direction, direction), 0.0, atol=1e-9)
+    assert path.plan_time_s == 0.0
+    assert path.state_checks >= np.max(np.abs(goal - start)) / 0.01 - 2

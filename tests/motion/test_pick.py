@@ -188,3 +188,33 @@ def test_unreachable_least_filled_spot_is_passed_over(setup):
     assert np.hypot(T_release[0, 3] - 0.43, T_release[1, 3] + 0.715) > 0.03  # not the corner
     hang_m = 0.03 + robot.spec.hand.tcp_offset_m + planner.config.attached_radius_m
     assert T_release[2, 3] - hang_m < DEMO_BIN[0][2] + DEMO_BIN[2]  # lowered below the walls
+
+
+def test_move_from_a_start_in_contact_first_raises_the_hand(setup):
+    """A move whose start touches points (fingers among bin contents) escapes straight up."""
+    robot, planner, home, _ = setup
+    hand = fk_hand(robot, home)
+    below = hand[:3, 3] + hand[:3, :3] @ np.array([0.0, 0.0, 0.11])  # at the finger tips
+    grid = np.stack(np.meshgrid(np.linspace(-0.03, 0.03, 7), np.linspace(-0.03, 0.03, 7)), -1)
+    points = np.column_stack([grid.reshape(-1, 2) + below[:2], np.full(49, below[2])])
+    goal = home.copy()
+    goal[0] += 0.6
+    seg = planner.plan_to(home, goal, {9: points}, table_z=0.0)
+    z = [fk_hand(robot, q)[2, 3] for q in seg.q_rad[:6]]
+    assert z[-1] > z[0] + 0.01 and np.all(np.diff(z) > 0)  # first waypoints go straight up
+    assert np.allclose(seg.q_rad[-1], goal)
+
+
+def test_carrying_is_slower_than_moving_empty(setup):
+    """The carry speed factor stretches extraction and deposition, not the approach."""
+    robot, _, home, points = setup
+    grasp = top_down_grasp(robot, [0.5, 0.0, 0.03])
+    slow = PickPlanner(robot, PickConfig(carry_speed_factor=0.5)).plan(
+        home, [grasp], 0, points, 0.0, BIN
+    )
+    fast = PickPlanner(robot, PickConfig(carry_speed_factor=1.0)).plan(
+        home, [grasp], 0, points, 0.0, BIN
+    )
+    slow_s, fast_s = ({s.name: s.times_s[-1] for s in p.segments} for p in (slow, fast))
+    assert slow_s["extraction"] > 1.3 * fast_s["extraction"]
+    assert slow_s["approach"] == pytest.approx(fast_s["approach"])

@@ -148,7 +148,7 @@ def test_observe_pose_leaves_the_table_clear(demo_sim: Simulator) -> None:
     background = table & (frame.segmentation.ravel() == 0)
     # Pixels of the table region that show no object must show the table plane itself.
     err = np.abs(frame.depth_m.ravel()[background] - z_plane[background])
-    assert background.sum() > 50_000
+    assert background.sum() > 40_000  # enough table pixels for the check to mean something
     assert np.mean(err > 0.01) < 0.002
 
 
