@@ -1,11 +1,13 @@
-"""`torc demo` and `torc episode`: run episodes with every service in its own process."""
+"""`torc demo`: one episode with every service in its own process, pictures and a summary."""
 
 from __future__ import annotations
 
 import argparse
 import socket
 import sys
+import threading
 import time
+import typing
 from pathlib import Path
 
 from protocol import keys as K
@@ -71,7 +73,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             if stop.is_set():
                 return 130
             with Bus.connect(router.endpoint, "demo") as bus:
-                return _episode(bus, args, out)
+                return _episode(bus, args, out, stop)
         except TorcError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
@@ -79,7 +81,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             sup.stop()
 
 
-def _episode(bus: Bus, args: argparse.Namespace, out: Path) -> int:
+def _episode(bus: Bus, args: argparse.Namespace, out: Path, stop: threading.Event) -> int:
     keys = K.Keys(args.ns)
 
     def on_step(event: m.StepEvent) -> None:
@@ -91,18 +93,33 @@ def _episode(bus: Bus, args: argparse.Namespace, out: Path) -> int:
     bus.subscribe(keys.events(), m.StepEvent, on_step)
     episode_id = f"{args.ns}-{int(time.time())}"
     print(f"[demo] episode {episode_id}: scene {args.scene!r}, policy {args.policy!r}")
-    result = bus.call(
-        keys.endpoint(K.PLANNER, K.PLANNER_RUN),
-        m.EpisodeRequest(
-            scene=args.scene,
-            policy=args.policy,
-            seed=args.seed,
-            max_picks=args.max_picks,
-            episode_id=episode_id,
-        ),
-        m.EpisodeResult,
-        EPISODE_TIMEOUT_S,
+    request = m.EpisodeRequest(
+        scene=args.scene,
+        policy=args.policy,
+        seed=args.seed,
+        max_picks=args.max_picks,
+        episode_id=episode_id,
     )
+    outcome: dict[str, object] = {}
+
+    def run() -> None:
+        try:
+            outcome["result"] = bus.call(
+                keys.endpoint(K.PLANNER, K.PLANNER_RUN), request, m.EpisodeResult,
+                EPISODE_TIMEOUT_S,
+            )  # fmt: skip
+        except TorcError as exc:
+            outcome["error"] = exc
+
+    caller = threading.Thread(target=run, name="episode", daemon=True)
+    caller.start()
+    while caller.is_alive():
+        if stop.wait(0.2):
+            print("[demo] interrupted: stopping the services", flush=True)
+            return 130
+    if "error" in outcome:
+        raise outcome["error"]  # type: ignore[misc]
+    result = typing.cast(m.EpisodeResult, outcome["result"])
     time.sleep(0.2)  # let the last step event's subscriber callback finish printing
     print(summary(result))
     print(f"[demo] step pictures in {out}")
