@@ -25,6 +25,7 @@ demo: setup
 lint: setup
 	$(BIN)/ruff check protocol services tests
 	$(BIN)/ruff format --check protocol services tests
+	$(BIN)/mypy
 
 test: lint
 	$(BIN)/python -m pytest -q

@@ -33,7 +33,9 @@ log = logging.getLogger(__name__)
 Req = TypeVar("Req")
 Rep = TypeVar("Rep")
 
-RELIABLE = {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.DATA}
+BLOCK = zenoh.CongestionControl.BLOCK
+DATA = zenoh.Priority.DATA
+RELIABLE: dict[str, Any] = {"congestion_control": BLOCK, "priority": DATA}
 
 
 def client_config(connect: str) -> zenoh.Config:
@@ -163,7 +165,7 @@ class Bus:
             payload = query.payload
             if payload is None:
                 raise DecodeError("query carries no payload", field="<root>")
-            request = codec.decode(payload.to_bytes(), served.request_type)
+            request: Any = codec.decode(payload.to_bytes(), served.request_type)
             reply = served.handler(request)
             query.reply(served.key, codec.encode(reply))  # QoS follows the query (RELIABLE)
         except Exception as exc:  # the service must survive any request
@@ -192,11 +194,14 @@ class Bus:
             payload=codec.encode(request),
             timeout=timeout_s,
             target=zenoh.QueryTarget.BEST_MATCHING,
-            **RELIABLE,
+            congestion_control=BLOCK,
+            priority=DATA,
         )
         for reply in replies:
             if reply.ok is not None:
                 return codec.decode(reply.ok.payload.to_bytes(), reply_type)
+            if reply.err is None:
+                continue
             raw = reply.err.payload.to_bytes()
             try:
                 err = codec.decode(raw, ErrorReply)
@@ -220,7 +225,7 @@ class Bus:
 
     def publish(self, key: str, msg: Any) -> None:
         """Publish a message reliably (Block congestion control) on `key`."""
-        self.session.put(key, codec.encode(msg), **RELIABLE)
+        self.session.put(key, codec.encode(msg), congestion_control=BLOCK, priority=DATA)
 
     def subscribe(self, key: str, msg_type: type[Rep], callback: Callable[[Rep], None]) -> None:
         """Call `callback` with each decoded `msg_type` published on `key`.

@@ -18,7 +18,7 @@ import dataclasses
 import functools
 import types
 import typing
-from typing import Any, Literal, TypeVar, Union, get_args, get_origin
+from typing import Any, Literal, TypeVar, Union, dataclass_transform, get_args, get_origin
 
 import msgpack
 import numpy as np
@@ -35,6 +35,9 @@ _MAX_ARRAY_BYTES = 1 << 30
 REGISTRY: dict[str, type] = {}
 
 
+@dataclass_transform(
+    frozen_default=True, kw_only_default=True, field_specifiers=(dataclasses.field,)
+)
 def message(name: str, version: int = 1):
     """Class decorator: register a frozen dataclass as wire message `name` at `version`."""
 
@@ -50,6 +53,9 @@ def message(name: str, version: int = 1):
     return wrap
 
 
+@dataclass_transform(
+    frozen_default=True, kw_only_default=True, field_specifiers=(dataclasses.field,)
+)
 def struct(cls: type[T]) -> type[T]:
     """Class decorator for nested structs (travel inside messages, no type tag)."""
     return dataclasses.dataclass(frozen=True, kw_only=True)(cls)
@@ -63,7 +69,7 @@ def _to_wire(value: Any) -> Any:
         arr = np.ascontiguousarray(value)
         if arr.dtype.byteorder == ">":
             arr = arr.astype(arr.dtype.newbyteorder("<"))
-        data = memoryview(arr).cast("B") if arr.size else b""  # no copy before msgpack's
+        data = memoryview(arr).cast("B") if arr.size else b""  # type: ignore[arg-type]  # no copy
         return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": data}
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: _to_wire(getattr(value, f.name)) for f in dataclasses.fields(value)}
@@ -90,7 +96,7 @@ def encode(msg: Any) -> bytes:
 
 
 @functools.cache
-def _hints(cls: type) -> dict[str, Any]:
+def _hints(cls: Any) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
@@ -148,7 +154,7 @@ def _decode(raw: Any, tp: Any, path: str, meta: typing.Mapping[str, Any]) -> Any
         return raw
     if tp is np.ndarray:
         return _decode_array(raw, path, meta)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return _decode_struct(raw, tp, path)
     if origin is list:
         if not isinstance(raw, list):
@@ -193,7 +199,7 @@ def _decode(raw: Any, tp: Any, path: str, meta: typing.Mapping[str, Any]) -> Any
     raise TypeError(f"unsupported field type {tp} at {path}")
 
 
-def _decode_struct(raw: Any, cls: type[T], path: str) -> T:
+def _decode_struct(raw: Any, cls: Any, path: str) -> Any:
     if not isinstance(raw, dict):
         raise DecodeError(f"expected a map for {cls.__name__}", field=path or "<root>")
     hints = _hints(cls)

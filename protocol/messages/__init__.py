@@ -5,10 +5,12 @@ from protocol.messages.grasp import Grasp, GraspPlan, GraspRequest, ObjectGrasps
 from protocol.messages.motion import (
     ExecuteRequest,
     ExecutionResult,
+    GripperCommand,
     MovePlan,
     MoveRequest,
     PickPlan,
     PickRequest,
+    SegmentName,
     TrajectorySegment,
 )
 from protocol.messages.planner import (
@@ -51,6 +53,7 @@ __all__ = [
     "Grasp",
     "GraspPlan",
     "GraspRequest",
+    "GripperCommand",
     "HealthReply",
     "HealthRequest",
     "MovePlan",
@@ -64,6 +67,7 @@ __all__ = [
     "PickRequest",
     "ResetRequest",
     "SceneState",
+    "SegmentName",
     "SelectReply",
     "SelectRequest",
     "SetPolicyReply",

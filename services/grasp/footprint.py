@@ -179,7 +179,7 @@ def footprint_candidates(
         score = (
             config.w_top_down * max(-z[2], 0.0)
             + config.w_antipodal * (quality - cos_cone) / (1.0 - cos_cone)
-            + config.w_centred * (1.0 - min(off / radius, 1.0))
+            + config.w_centred * (1.0 - min(float(off / radius), 1.0))
             + config.w_margin * min((config.max_width_m - width) / config.full_margin_m, 1.0)
         ) / weights
         scored.append((score, hand_candidate(x, y, z, mid, width, score, reach, radial)))

@@ -80,7 +80,8 @@ class HandModel:
         hand_fid = robot.frame_id(robot.spec.hand_frame)
         T_hand_world = data.oMf[hand_fid].inverse()
         finger_joints = {model.getJointId(n) for n in robot.spec.finger_joints}
-        palm, fingers = [], []
+        palm: list[tuple[np.ndarray, np.ndarray]] = []
+        fingers: list[tuple[np.ndarray, np.ndarray]] = []
         for g in robot.collision.geometryObjects:
             if g.parentFrame != hand_fid and g.parentJoint not in finger_joints:
                 continue

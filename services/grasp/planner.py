@@ -142,7 +142,7 @@ class GraspPlanner:
                 results.append(result)
                 if result.q_grasp_rad is not None:
                     seeds = [result.q_grasp_rad, *base_seeds]  # nearby grasps converge from here
-            counts = Counter(r.status for r in results)
+            counts: Counter[str] = Counter(r.status for r in results)
             valid = sorted(
                 (r for r in results if r.status == "valid"), key=lambda r: -r.candidate.score
             )
@@ -150,7 +150,7 @@ class GraspPlanner:
                 object_id=oid,
                 valid=valid[: self.config.max_valid_per_object],
                 n_candidates=len(candidates),
-                status_counts={s: counts.get(s, 0) for s in STATUSES},
+                status_counts={s: counts[s] for s in STATUSES},
                 blocked_by=blocked_by_weights(results),
             )
         return out

@@ -132,7 +132,7 @@ def contour_quality(
         when neither side slab holds points (an object thinner than the slabs).
     """
     reach = 1.5 * offset_m  # measures slopes up to 56 deg
-    ends = []
+    ends: list[tuple[float, float] | None] = []
     for sign in (1.0, -1.0):
         s = py[np.abs(px - sign * offset_m) <= half_m]
         s = s[(s >= lo - reach) & (s <= hi + reach)]
@@ -142,7 +142,7 @@ def contour_quality(
         span = 2.0 * offset_m
         slopes = ((plus[0] - minus[0]) / span, (plus[1] - minus[1]) / span)
     elif plus is not None or minus is not None:
-        side = plus if plus is not None else minus
+        side = plus or minus or (lo, hi)  # the one side that holds points
         slopes = ((side[0] - lo) / offset_m, (side[1] - hi) / offset_m)  # inward or outward
     else:
         return 1.0

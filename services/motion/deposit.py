@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.ndimage import maximum_filter
 
-from protocol.errors import PlanningFailed
+from protocol.errors import InvalidRequest, PlanningFailed
 from services.motion.cartesian import CartesianPlanner
 from services.motion.scene import BinBox, PickScene
 from services.robot.collision import CollisionScene, RobotCollision
@@ -105,6 +105,8 @@ def ranked_spots(
     under the footprint's points.
     """
     bin_box = pick_scene.bin_box
+    if bin_box is None:
+        raise InvalidRequest("a deposit needs the bin's geometry")
     centre, half = bin_box.centre_m[:2], 0.5 * bin_box.inner_size_m
     floor_z = float(bin_box.centre_m[2])
     axes = [np.linspace(-h, h, limits.grid_n) for h in half]
@@ -174,6 +176,8 @@ def plan_deposit(
         PlanningFailed: no release was found; the evidence lists what each try met.
     """
     bin_box = pick_scene.bin_box
+    if bin_box is None:
+        raise InvalidRequest("a deposit needs the bin's geometry")
     floor_z = float(bin_box.centre_m[2])
     wall_top_z = floor_z + bin_box.wall_height_m
     hang = hang_m(attached_hand_m, carry.attached_radius_m)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import typing
+
 import numpy as np
 
 from protocol import keys as K
 from protocol import messages as m
 from services.common.service import Endpoint, Service
 from services.motion.pick import PickConfig, PickPlanner, Segment
+from services.motion.scene import Grasp
 from services.robot import load_robot
 
 
@@ -21,10 +24,10 @@ def _bin(b: m.BinSpec) -> tuple:
 
 def _segment(s: Segment) -> m.TrajectorySegment:
     return m.TrajectorySegment(
-        name=s.name,
+        name=typing.cast(m.SegmentName, s.name),
         times_s=np.asarray(s.times_s, float),
         q_rad=np.asarray(s.q_rad, float),
-        gripper_after=s.gripper_after,
+        gripper_after=typing.cast(m.GripperCommand, s.gripper_after),
         planning_s=float(s.planning_time_s),
     )
 
@@ -46,7 +49,9 @@ class MotionService(Service):
 
     def pick(self, request: m.PickRequest) -> m.PickPlan:
         """Approach, grasp, extraction and deposition for the first grasp that allows all."""
-        grasps = [(g.T_world_hand, g.q_rad, g.q_pregrasp_rad, g.width_m) for g in request.grasps]
+        grasps: list[Grasp] = [
+            (g.T_world_hand, g.q_rad, g.q_pregrasp_rad, g.width_m) for g in request.grasps
+        ]
         plan = self.planner.plan(
             request.start_q_rad,
             grasps,

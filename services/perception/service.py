@@ -10,6 +10,10 @@ from services.common.service import Endpoint, Service
 from services.perception.pointcloud import CloudConfig, object_clouds
 
 
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
 class PerceptionService(Service):
     """Back-projects each instance segment of an RGB-D frame.
 
@@ -42,7 +46,7 @@ class PerceptionService(Service):
                 bbox_px=c.bbox_px,
                 points_world=c.points_world,
                 normals_world=c.normals_world,
-                centroid_world=tuple(float(v) for v in c.points_world.mean(axis=0)),
+                centroid_world=_xyz(c.points_world.mean(axis=0)),
             )
             for c in clouds
             if len(c.points_world) > 0

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from protocol import messages as m
 from protocol.errors import PlanningFailed
+from protocol.messages.planner import EndReason
 
 
 class StepFailed(Exception):
@@ -44,6 +45,12 @@ class EpisodeState:
 class EpisodeOver(Exception):
     """The episode ends here (not an error of the executive)."""
 
-    def __init__(self, reason: str, detail: str, record=None, snapshot: bytes = b"") -> None:
+    def __init__(
+        self,
+        reason: EndReason,
+        detail: str,
+        record: m.StepRecord | None = None,
+        snapshot: bytes = b"",
+    ) -> None:
         super().__init__(detail)
         self.reason, self.detail, self.record, self.snapshot = reason, detail, record, snapshot

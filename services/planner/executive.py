@@ -15,6 +15,7 @@ from typing import Any, Protocol
 from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import InvalidRequest, PlanningFailed, TorcError
+from protocol.messages.planner import EndReason
 from services.planner.config import ExecutiveConfig
 from services.planner.episode import EpisodeOver, EpisodeState, StepFailed, why, with_times
 from services.planner.overlay import annotate, png_bytes
@@ -89,7 +90,8 @@ class Executive:
                 total_s=time.perf_counter() - t_start,
             )
         state = EpisodeState(request=request, info=info)
-        reason, detail = "pick_budget_spent", f"{request.max_picks} picks made"
+        reason: EndReason = "pick_budget_spent"
+        detail = f"{request.max_picks} picks made"
         while state.picks < request.max_picks:
             try:
                 record, snapshot = self._step(state)
@@ -127,7 +129,8 @@ class Executive:
             on_step(event)
 
     def _step(self, st: EpisodeState) -> tuple[m.StepRecord, bytes]:
-        to, keys, times = self.config.timeouts, self.keys, {}
+        to, keys = self.config.timeouts, self.keys
+        times: dict[str, float] = {}
         t0 = time.perf_counter()
         step, info = len(st.steps), st.info
         try:

@@ -8,7 +8,8 @@ import numpy as np
 
 def _colour(object_id: int) -> tuple[int, int, int]:
     rng = np.random.default_rng(object_id * 7919)
-    return tuple(int(c) for c in rng.integers(60, 255, 3))
+    r, g, b = (int(c) for c in rng.integers(60, 255, 3))
+    return r, g, b
 
 
 def annotate(

@@ -96,7 +96,7 @@ class RobotModel:
         """Velocity limits of the 7 arm joints [rad/s]."""
         return self.model.velocityLimit[:7].copy()
 
-    def full_q(self, arm_q: np.ndarray, finger_m: float = 0.04) -> np.ndarray:
+    def full_q(self, arm_q: np.typing.ArrayLike, finger_m: float = 0.04) -> np.ndarray:
         """Arm joints [rad] plus both finger joints [m] as a Pinocchio configuration."""
         return np.concatenate([np.asarray(arm_q, float), [finger_m, finger_m]])
 

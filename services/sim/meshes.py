@@ -7,6 +7,7 @@ object such as a mug must be split: a ring of wall boxes, a bottom disc, handle 
 
 from __future__ import annotations
 
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -101,7 +102,7 @@ def mug_parts(shape: MugShape, wall_pieces: int = 12) -> MeshParts:
         for a in np.linspace(0.0, 2 * np.pi, wall_pieces, endpoint=False)
     ]
     bottom = _cylinder(r, 0.0, w, sections=16)
-    visual = trimesh.util.concatenate([body, *handle])
+    visual = typing.cast(trimesh.Trimesh, trimesh.util.concatenate([body, *handle]))
     return MeshParts(visual=visual, collision=(bottom, *wall, *handle))
 
 

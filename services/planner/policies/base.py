@@ -18,7 +18,7 @@ class PolicyService(Service):
 
     def __init__(self, instance: str = "0") -> None:
         super().__init__(instance)
-        self.name = K.policy_service(self.policy)
+        self.name = K.policy_service(self.policy)  # type: ignore[misc]  # set per policy
 
     def endpoints(self) -> list[Endpoint]:
         return [Endpoint(K.POLICY_SELECT, m.SelectRequest, self.select)]
