@@ -26,6 +26,7 @@ from services.grasp.slab import (
     HandReach,
     contour_quality,
     cut,
+    finite_points,
     hand_candidate,
     intervals,
     lowest_z,
@@ -124,8 +125,7 @@ def footprint_candidates(
     Returns:
         At most `config.max_candidates` candidates, best score first; deterministic.
     """
-    points = np.asarray(points_world, float).reshape(-1, 3)
-    points = points[np.isfinite(points).all(axis=1)]
+    points = finite_points(points_world)
     if len(points) < 3:
         return []
     centres, radius = _top_centres(points, config)

@@ -17,7 +17,15 @@ import numpy as np
 
 from protocol.errors import ConfigError
 from services.grasp.candidates import Candidate
-from services.grasp.slab import HandReach, cut, hand_candidate, intervals, lowest_z, radial_of
+from services.grasp.slab import (
+    HandReach,
+    cut,
+    finite_points,
+    hand_candidate,
+    intervals,
+    lowest_z,
+    radial_of,
+)
 
 
 @dataclass(frozen=True)
@@ -78,8 +86,7 @@ def side_candidates(
     Returns:
         At most `config.max_candidates` candidates, best score first; deterministic.
     """
-    points = np.asarray(points_world, float).reshape(-1, 3)
-    points = points[np.isfinite(points).all(axis=1)]
+    points = finite_points(points_world)
     if len(points) < 3:
         return []
     radial = radial_of(points)

@@ -181,6 +181,12 @@ def lowest_z(reach: HandReach, x: np.ndarray, y: np.ndarray, z: np.ndarray, mid:
     return float(mid[2] - reach.pad_centre_z_m * z[2] + np.min(reach.corners_m @ r_z))
 
 
+def finite_points(points_world: np.ndarray) -> np.ndarray:
+    """The (N, 3) float rows of `points_world` [m] that hold no NaN or inf."""
+    points = np.asarray(points_world, float).reshape(-1, 3)
+    return points[np.isfinite(points).all(axis=1)]
+
+
 def radial_of(points: np.ndarray) -> np.ndarray:
     """Unit horizontal direction from the robot base (world origin) to the cloud's centroid."""
     c = points.mean(axis=0)
