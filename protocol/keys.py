@@ -28,6 +28,7 @@ SERVICES = (SIM, PERCEPTION, GRASP, MOTION, PLANNER, VLM)
 HEALTH = "health"
 SIM_OBSERVE, SIM_EXECUTE, SIM_RESET, SIM_EPISODE = "observe", "execute", "reset", "episode"
 SIM_STATE = "state"  # privileged ground truth
+SIM_SCENE = "scene"  # privileged: the loaded scene file
 PERCEIVE = "perceive"
 GRASP_PLAN = "plan"
 MOTION_PICK, MOTION_MOVE = "pick", "move"

@@ -133,13 +133,35 @@ class SimState:
     """Privileged simulator state.
 
     Attributes:
+        scene: name of the loaded scene.
         object_positions_m: object id -> world position of its base frame [m].
+        object_quats_wxyz: object id -> world orientation of its base frame (unit, w first).
         in_bin_ids: objects resting in the bin.
         dropped_ids: objects off the table and outside the bin.
         sim_time_s: simulated time since the last reset [s].
     """
 
+    scene: str
     object_positions_m: dict[int, tuple[float, float, float]]
+    object_quats_wxyz: dict[int, tuple[float, float, float, float]]
     in_bin_ids: list[int]
     dropped_ids: list[int]
     sim_time_s: float
+
+
+@message("torc.SceneDocumentRequest")
+class SceneDocumentRequest:
+    """Ask the simulator for the loaded scene file (privileged: true shapes and poses)."""
+
+
+@message("torc.SceneDocument")
+class SceneDocument:
+    """The loaded scene as its `torc.scene/1` JSON text.
+
+    Attributes:
+        scene: scene name.
+        scene_json: the scene file's content, as `services.sim.scene.Scene.to_dict` writes it.
+    """
+
+    scene: str
+    scene_json: str

@@ -8,6 +8,7 @@ grasps from the robot's side (both work on single-view clouds).
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +21,7 @@ from services.grasp.candidates import (
     generate_candidates,
 )
 from services.grasp.footprint import FootprintConfig, footprint_candidates
-from services.grasp.relations import blocked_by_weights
+from services.grasp.relations import blocked_by_weights, blocker_sets
 from services.grasp.side import SideConfig, side_candidates
 from services.grasp.slab import HandReach
 from services.grasp.validate import GraspResult, GraspValidator, ValidationConfig
@@ -81,6 +82,8 @@ class ObjectGrasps:
             "too_few_points" is 1 when the cloud had fewer than `min_object_points` points
             and no candidate was generated for it.
         blocked_by: blocking object id -> weight in (0, 1] (see `relations.py`).
+        blocker_sets: minimal sets of objects whose removal frees a reachable grasp; an
+            empty set first when a grasp is valid now (see `relations.blocker_sets`).
     """
 
     object_id: int
@@ -88,6 +91,7 @@ class ObjectGrasps:
     n_candidates: int
     status_counts: dict[str, int]
     blocked_by: dict[int, float]
+    blocker_sets: tuple[frozenset[int], ...] = ()
 
 
 class GraspPlanner:
@@ -108,24 +112,30 @@ class GraspPlanner:
         normals_by_id: dict[int, np.ndarray],
         table_z: float,
         seed: int,
+        only: Iterable[int] | None = None,
     ) -> dict[int, ObjectGrasps]:
-        """Validated grasps and blocked-by relations of every object.
+        """Validated grasps and blocked-by relations of every object (or of `only` some).
 
         Args:
             points_by_id: (N, 3) surface points per object id, world frame [m].
             normals_by_id: (N, 3) surface normals per object id, world frame.
             table_z: table top height [m].
             seed: seed of all sampling; the same inputs and seed give the same grasps.
+            only: plan for these object ids only; the others are obstacles. All when None.
 
         Returns:
-            Object id -> its grasps, for every object id given.
+            Object id -> its grasps, for every object id given (or in `only`).
         """
         _check_inputs(points_by_id, normals_by_id)
         validator = GraspValidator(self.robot, self.config.validation, points_by_id, table_z)
         envelope = validator.hand.envelope()
         reach = HandReach.from_hand(validator.hand)
         out: dict[int, ObjectGrasps] = {}
-        for oid in sorted(points_by_id):
+        wanted = sorted(points_by_id) if only is None else sorted(set(only))
+        missing = [oid for oid in wanted if oid not in points_by_id]
+        if missing:
+            raise InvalidRequest("objects to plan for have no points", missing=missing)
+        for oid in wanted:
             rng = np.random.default_rng([seed, oid])  # independent of the other objects
             points = np.asarray(points_by_id[oid], float)
             if len(points) < self.config.min_object_points:
@@ -152,6 +162,7 @@ class GraspPlanner:
                 n_candidates=len(candidates),
                 status_counts={s: counts[s] for s in STATUSES},
                 blocked_by=blocked_by_weights(results),
+                blocker_sets=blocker_sets(results),
             )
         return out
 

@@ -28,3 +28,18 @@ def blocked_by_weights(results: Iterable[GraspResult]) -> dict[int, float]:
         return {}
     counts = Counter(oid for r in blocked for oid in set(r.blocking_ids))
     return {oid: counts[oid] / len(blocked) for oid in sorted(counts)}
+
+
+def blocker_sets(results: Iterable[GraspResult]) -> tuple[frozenset[int], ...]:
+    """The minimal sets of objects whose removal frees some reachable grasp of one object.
+
+    Each reachable grasp (valid or blocked) contributes the set of objects in its hand volume;
+    a valid grasp contributes the empty set. Sets that contain another set are dropped: the
+    smaller one frees a grasp already. Sorted by size, then by ids.
+
+    Args:
+        results: validation results of one object's candidates (any statuses).
+    """
+    found = {frozenset(r.blocking_ids) for r in results if r.reachable}
+    minimal = [s for s in found if not any(other < s for other in found)]
+    return tuple(sorted(minimal, key=lambda s: (len(s), sorted(s))))

@@ -20,6 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import mujoco
+import numpy as np
+
 from protocol.errors import ConfigError
 from services.sim.shapes import (
     SHAPES,
@@ -74,6 +77,23 @@ class Pose:
         if abs(norm - 1.0) > 1e-12:
             quat = tuple(q / norm for q in quat)
         return cls(position, quat)  # type: ignore[arg-type]
+
+    def matrix(self) -> np.ndarray:
+        """T_world_object (4, 4)."""
+        T = np.eye(4)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, np.asarray(self.quat_wxyz, float))
+        T[:3, :3] = R.reshape(3, 3)
+        T[:3, 3] = self.position_m
+        return T
+
+    @classmethod
+    def from_matrix(cls, T: np.ndarray) -> Pose:
+        """The pose of a (4, 4) rigid transform."""
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(np.asarray(T, float)[:3, :3]).ravel())
+        p = np.asarray(T, float)[:3, 3]
+        return cls((float(p[0]), float(p[1]), float(p[2])), tuple(float(v) for v in q))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)

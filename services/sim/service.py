@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,7 @@ from protocol import messages as m
 from protocol.errors import NotFound
 from services.common.service import Endpoint, Service
 from services.robot import load_robot
-from services.sim.scene import Scene, load_scene
+from services.sim.scene import Pose, Scene, load_scene
 from services.sim.simulator import OBSERVE_Q, Simulator, TrajectorySegment
 
 SCENE_DIR = Path(__file__).resolve().parents[2] / "data" / "scenes"
@@ -71,6 +72,7 @@ class SimService(Service):
             Endpoint(K.SIM_RESET, m.ResetRequest, self.reset),
             Endpoint(K.SIM_EPISODE, m.EpisodeInfoRequest, self.episode_info),
             Endpoint(K.SIM_STATE, m.SimStateRequest, self.state),
+            Endpoint(K.SIM_SCENE, m.SceneDocumentRequest, self.scene_document),
         ]
 
     def health_detail(self) -> dict[str, str]:
@@ -144,12 +146,21 @@ class SimService(Service):
     def state(self, _request: m.SimStateRequest) -> m.SimState:
         """Privileged ground truth: where every object is, which are in the bin or dropped."""
         in_bin, dropped = self.sim.classify_objects()
+        poses = self.sim.object_poses()
         return m.SimState(
+            scene=self.scene.name,
             object_positions_m={
                 int(oid): (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))
-                for oid, T in self.sim.object_poses().items()
+                for oid, T in poses.items()
             },
+            object_quats_wxyz={int(oid): Pose.from_matrix(T).quat_wxyz for oid, T in poses.items()},
             in_bin_ids=[int(i) for i in in_bin],
             dropped_ids=[int(i) for i in dropped],
             sim_time_s=float(self.sim.data.time),
+        )
+
+    def scene_document(self, _request: m.SceneDocumentRequest) -> m.SceneDocument:
+        """Privileged: the loaded scene file (true shapes, initial poses, target)."""
+        return m.SceneDocument(
+            scene=self.scene.name, scene_json=json.dumps(self.scene.to_dict(), sort_keys=True)
         )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from services.grasp.candidates import Candidate
-from services.grasp.relations import blocked_by_weights
+from services.grasp.relations import blocked_by_weights, blocker_sets
 from services.grasp.validate import GraspResult
 
 _CANDIDATE = Candidate(np.eye(4), 0.05, 0.5, np.zeros((2, 3)))
@@ -42,3 +42,15 @@ def test_no_blocked_grasp_means_no_relation() -> None:
     """Only valid or rejected grasps give an empty relation map."""
     assert blocked_by_weights([_result("valid"), _result("unreachable", (2,))]) == {}
     assert blocked_by_weights([]) == {}
+
+
+def test_blocker_sets_are_the_minimal_sets_of_reachable_grasps() -> None:
+    """A valid grasp gives the empty set; supersets and unreachable grasps are dropped."""
+    results = [
+        _result("blocked", (2, 3)),
+        _result("blocked", (2,)),
+        _result("blocked", (4, 5)),
+        _result("unreachable", (6,)),
+    ]
+    assert blocker_sets(results) == (frozenset({2}), frozenset({4, 5}))
+    assert blocker_sets([*results, _result("valid")])[0] == frozenset()

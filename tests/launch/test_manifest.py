@@ -27,7 +27,7 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 
 def test_default_manifest_start_order():
-    """The default manifest starts sim first and the planner last, policy/random before it."""
+    """The default manifest starts sim first and the planner last, the policies before it."""
     names = [s.name for s in DEFAULT_MANIFEST.services]
     assert names == [
         "sim",
@@ -35,6 +35,7 @@ def test_default_manifest_start_order():
         "grasp",
         "motion",
         "policy/random",
+        "policy/oracle",
         "vlm_gateway",
         "planner",
     ]

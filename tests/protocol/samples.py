@@ -111,8 +111,15 @@ def all_messages() -> list[object]:
             observe_q_rad=np.zeros(7),
         ),
         m.SimStateRequest(),
+        m.SceneDocumentRequest(),
+        m.SceneDocument(scene="demo", scene_json='{"schema": "torc.scene/1"}'),
         m.SimState(
-            object_positions_m={1: (0.5, 0.0, 0.0)}, in_bin_ids=[1], dropped_ids=[], sim_time_s=3.0
+            scene="demo",
+            object_positions_m={1: (0.5, 0.0, 0.0)},
+            object_quats_wxyz={1: (1.0, 0.0, 0.0, 0.0)},
+            in_bin_ids=[1],
+            dropped_ids=[],
+            sim_time_s=3.0,
         ),
         m.PerceiveRequest(observation=observation(), target_id=2),
         scene_state(),

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from protocol import codec
 from protocol import messages as m
 from protocol.errors import NotFound
+from services.sim.scene import Scene
 from services.sim.service import SimConfig, SimService
 
 
@@ -48,6 +51,20 @@ def test_execute_moves_the_arm_and_reset_restores_it(svc):
     state = svc.state(m.SimStateRequest())
     assert state.in_bin_ids == [] and state.dropped_ids == []
     assert set(state.object_positions_m) == set(info.object_names)
+
+
+def test_state_and_scene_document_give_the_true_poses(svc):
+    """After a reset the privileged state holds the scene file's poses, and the scene
+    document parses back to the loaded scene."""
+    svc.reset(m.ResetRequest(scene="", seed=0))
+    state = svc.state(m.SimStateRequest())
+    doc = svc.scene_document(m.SceneDocumentRequest())
+    scene = Scene.from_dict(json.loads(doc.scene_json))
+    assert scene == svc.scene and state.scene == doc.scene == scene.name
+    for obj in scene.objects:
+        assert np.allclose(state.object_positions_m[obj.id], obj.pose.position_m, atol=0.01)
+        q = np.asarray(state.object_quats_wxyz[obj.id])
+        assert abs(abs(float(q @ np.asarray(obj.pose.quat_wxyz))) - 1.0) < 1e-3
 
 
 def test_unknown_scene_names_the_known_ones(svc):

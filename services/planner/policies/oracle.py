@@ -1,0 +1,142 @@
+"""ORACLE: a reference bound, not a method. It reads privileged simulator state.
+
+At every step it asks the simulator for the true object poses and the scene file, computes
+ground-truth grasp options on the true surfaces (`privileged.py`), searches pick orders for
+the fewest picks that make the target graspable (`pick_order.py`) and answers the first
+object of that order. Benchmarks report it as the reference line the other policies are
+measured against, and `reference_pick_count` gives each scene its optimal pick count.
+
+Run as ``python -m services.planner.policies.oracle --ns CELL``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+from typing import Any
+
+import numpy as np
+
+from protocol import keys as K
+from protocol import messages as m
+from protocol.errors import ServiceUnavailable
+from services.common.runtime import service_main
+from services.grasp.planner import GraspPlanner
+from services.planner.policies.base import PolicyService
+from services.planner.policies.pick_order import SearchLimits, plan_pick_order
+from services.planner.policies.privileged import TrueSurfaces, options_around
+from services.sim.scene import Pose, Scene
+
+STATE_TIMEOUT_S = 20.0
+
+
+class OracleSearch:
+    """Optimal pick orders on one scene from true poses.
+
+    Args:
+        scene: the scene (true shapes).
+        planner: the grasp planner the pipeline uses.
+        limits: pick-order search bounds.
+    """
+
+    def __init__(self, scene: Scene, planner: GraspPlanner, limits: SearchLimits | None = None):
+        self.scene = scene
+        self.planner = planner
+        self.limits = limits or SearchLimits()
+        self.surfaces = TrueSurfaces(scene)
+        self.table_z = float(scene.table.center_m[2])
+
+    def order(
+        self, poses: dict[int, np.ndarray], first: list[int] | None = None, seed: int = 0
+    ) -> tuple[int, ...] | None:
+        """Shortest pick order ending with the target among the objects in `poses`."""
+        target = self.scene.target.object_id
+        options = options_around(self.planner, self.surfaces, poses, self.table_z, target, seed)
+        return plan_pick_order(options, target, first=first, limits=self.limits)
+
+    def initial_poses(self) -> dict[int, np.ndarray]:
+        """The scene file's poses (the settled start state)."""
+        return {o.id: o.pose.matrix() for o in self.scene.objects}
+
+
+def reference_pick_count(scene: Scene, planner: GraspPlanner | None = None) -> int | None:
+    """The ORACLE's optimal pick count of `scene` from its start state (None: no order found)."""
+    search = OracleSearch(scene, planner or GraspPlanner())
+    order = search.order(search.initial_poses())
+    return None if order is None else len(order)
+
+
+class OraclePolicy(PolicyService):
+    """Chooses the first object of an optimal pick order, from privileged state.
+
+    Args:
+        ns: the cell's namespace (to reach its simulator).
+        instance: instance id.
+        limits: pick-order search bounds.
+    """
+
+    policy = "oracle"
+
+    def __init__(self, ns: str, instance: str = "0", limits: SearchLimits | None = None):
+        super().__init__(instance)
+        self.keys = K.Keys(ns)
+        self.limits = limits or SearchLimits()
+        self.planner = GraspPlanner()
+        self._client: Any = None
+        self._search: OracleSearch | None = None
+        self._episode_id: str | None = None
+        self._lock = threading.Lock()
+
+    def on_connect(self, client: Any) -> None:
+        self._client = client
+
+    def _sim(self, endpoint: str, request: Any, reply_type: type) -> Any:
+        if self._client is None:
+            raise ServiceUnavailable("the ORACLE is not connected to the bus yet")
+        key = self.keys.endpoint(K.SIM, endpoint)
+        return self._client.call(key, request, reply_type, STATE_TIMEOUT_S)
+
+    def _scene_search(self, episode_id: str) -> OracleSearch:
+        """The search for the loaded scene; the scene file is read once per episode."""
+        if self._search is None or episode_id != self._episode_id:
+            doc = self._sim(K.SIM_SCENE, m.SceneDocumentRequest(), m.SceneDocument)
+            scene = Scene.from_dict(json.loads(doc.scene_json))
+            if self._search is None or scene != self._search.scene:
+                self._search = OracleSearch(scene, self.planner, self.limits)
+            self._episode_id = episode_id
+        return self._search
+
+    def choose(self, request: m.SelectRequest) -> tuple[int, str]:
+        with self._lock:
+            search = self._scene_search(request.episode_id)
+            state = self._sim(K.SIM_STATE, m.SimStateRequest(), m.SimState)
+        gone = set(state.in_bin_ids) | set(state.dropped_ids)
+        poses = {
+            oid: Pose(p, state.object_quats_wxyz[oid]).matrix()
+            for oid, p in state.object_positions_m.items()
+            if oid not in gone
+        }
+        candidates = sorted(c.object_id for c in request.candidates)
+        order = search.order(poses, first=candidates, seed=request.seed)
+        if order is not None and order[0] in candidates:
+            return order[0], f"reference bound: optimal order {list(order)} ({len(order)} picks)"
+        return self._fallback(request, candidates)
+
+    def _fallback(self, request: m.SelectRequest, candidates: list[int]) -> tuple[int, str]:
+        """No optimal order starts with a graspable candidate: the target's main blocker."""
+        weight = {e.blocker: e.weight for e in request.blocked_by if e.blocked == request.target_id}
+        best = max(candidates, key=lambda c: (weight.get(c, 0.0), -c))
+        return best, (
+            f"reference bound: no order within {self.limits.max_removals} removals starts "
+            f"with a graspable candidate; removing the target's main blocker"
+        )
+
+
+def build(args: argparse.Namespace) -> OraclePolicy:
+    return OraclePolicy(args.ns, args.instance)
+
+
+if __name__ == "__main__":
+    sys.exit(service_main("torc ORACLE selection policy (reference bound, privileged)", build))
