@@ -219,7 +219,11 @@ class Bus:
             raise RequestTimeout(
                 f"no reply on {key} within {timeout_s:.1f} s", key=key, elapsed_s=round(elapsed, 3)
             )
-        raise ServiceUnavailable(f"nothing serves {key}; is the service running?", key=key)
+        raise ServiceUnavailable(
+            f"nothing serves {key}; is the service running?",
+            key=key,
+            elapsed_s=round(elapsed, 3),
+        )
 
     # ------------------------------------------------------------ pub/sub
 

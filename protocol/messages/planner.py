@@ -12,6 +12,7 @@ EndReason = Literal[
     "no_graspable_object",
     "pick_budget_spent",
     "step_failed",
+    "service_error",  # a service was unavailable or did not answer in time (infrastructure)
     "stopped",
 ]
 

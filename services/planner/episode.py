@@ -6,16 +6,28 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from protocol import messages as m
-from protocol.errors import PlanningFailed
+from protocol.errors import PlanningFailed, RequestTimeout, ServiceUnavailable
 from protocol.messages.planner import EndReason
 
 
 class StepFailed(Exception):
-    """A step that cannot go on; carries the episode end reason."""
+    """A step that cannot go on; raised `from` the error that stopped it, if any."""
 
     def __init__(self, detail: str) -> None:
         super().__init__(detail)
         self.detail = detail
+
+    @property
+    def reason(self) -> EndReason:
+        """ "service_error" when a service was unreachable or silent, else "step_failed"."""
+        return failure_reason(self.__cause__)
+
+
+def failure_reason(cause: BaseException | None) -> EndReason:
+    """The end reason of a failure caused by `cause`: infrastructure or a failed step."""
+    if isinstance(cause, (ServiceUnavailable, RequestTimeout)):
+        return "service_error"
+    return "step_failed"
 
 
 def why(exc: PlanningFailed, limit: int = 3) -> str:

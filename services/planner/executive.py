@@ -17,7 +17,14 @@ from protocol import messages as m
 from protocol.errors import InvalidRequest, PlanningFailed, TorcError
 from protocol.messages.planner import EndReason
 from services.planner.config import ExecutiveConfig
-from services.planner.episode import EpisodeOver, EpisodeState, StepFailed, why, with_times
+from services.planner.episode import (
+    EpisodeOver,
+    EpisodeState,
+    StepFailed,
+    failure_reason,
+    why,
+    with_times,
+)
 from services.planner.overlay import annotate, png_bytes
 
 
@@ -82,7 +89,7 @@ class Executive:
                 scene=request.scene,
                 policy=self.policy,
                 success=False,
-                reason="step_failed",
+                reason=failure_reason(exc),
                 detail=f"simulator reset failed: {exc}",
                 picks=0,
                 drops=0,
@@ -96,7 +103,7 @@ class Executive:
             try:
                 record, snapshot = self._step(state)
             except StepFailed as exc:
-                reason, detail = "step_failed", exc.detail
+                reason, detail = exc.reason, exc.detail
                 break
             except EpisodeOver as over:
                 reason, detail = over.reason, over.detail

@@ -82,7 +82,12 @@ def test_killed_service_fails_fast_and_is_restarted(cell):
         120.0,
     )
     if not result.success:
-        assert result.reason in ("step_failed", "pick_budget_spent", "no_graspable_object")
+        assert result.reason in (
+            "service_error",
+            "step_failed",
+            "pick_budget_spent",
+            "no_graspable_object",
+        )
     sup.wait_ready(60.0)
     reply = bus.call(keys.endpoint(K.SIM, K.HEALTH), m.HealthRequest(), m.HealthReply, 10.0)
     assert reply.service == "sim"

@@ -123,10 +123,10 @@ def test_pick_budget_is_enforced():
 
 
 def test_unavailable_policy_ends_the_step_with_a_reason():
-    """A policy that is not running ends the episode as step_failed, naming the policy."""
+    """A policy that is not running ends the episode as a service error, naming the policy."""
     cell = ScriptedCell([{2}], on_select=lambda r: ServiceUnavailable("nothing serves it"))
     _, result = run(cell, policy="vlm")
-    assert result.reason == "step_failed" and "vlm" in result.detail
+    assert result.reason == "service_error" and "vlm" in result.detail
 
 
 def test_policy_switch_takes_effect_at_the_next_step():
