@@ -92,14 +92,23 @@ class Camera:
         r.enable_depth_rendering()
         depth = r.render().astype(np.float32)
         r.disable_depth_rendering()
+        segmentation = self._segmentation()
+        return Frame(
+            rgb, depth, segmentation, self.K.copy(), self.T_world_camera(data), float(data.time)
+        )
+
+    def segmentation(self, data: mujoco.MjData) -> np.ndarray:
+        """Object id per pixel (H, W) of the current state, 0 = no object; one render."""
+        self._renderer.update_scene(data, camera=self._cam_id, scene_option=self._option)
+        return self._segmentation()
+
+    def _segmentation(self) -> np.ndarray:
+        r = self._renderer
         r.enable_segmentation_rendering()
         seg = r.render()
         r.disable_segmentation_rendering()
         geom_ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
-        segmentation = self._geom_to_object[geom_ids]  # index -1 hits the appended 0
-        return Frame(
-            rgb, depth, segmentation, self.K.copy(), self.T_world_camera(data), float(data.time)
-        )
+        return self._geom_to_object[geom_ids]  # index -1 hits the appended 0
 
     def close(self) -> None:
         """Release the GL context."""

@@ -16,7 +16,7 @@ import numpy as np
 from protocol.errors import InvalidRequest
 from services.robot.model import RobotModel
 from services.sim.camera import Camera, Frame
-from services.sim.scene import Scene
+from services.sim.scene import Pose, Scene
 from services.sim.world import (
     FINGER_CLOSED_CTRL_M,
     FINGER_OPEN_CTRL_M,
@@ -169,6 +169,21 @@ class Simulator:
         self.data.qpos[self._finger_qpos] = FINGER_OPEN_CTRL_M
         self.data.ctrl[:7] = q
         self.data.ctrl[7:9] = FINGER_OPEN_CTRL_M
+        mujoco.mj_forward(self.model, self.data)
+
+    def place_objects(self, poses: dict[int, np.ndarray], far_m: float = 20.0) -> None:
+        """Kinematics only: objects in `poses` (id -> T_world_object) there, every other
+        object `far_m` away out of every view; no physics step."""
+        for obj in self.scene.objects:
+            adr = self._object_qpos[obj.id]
+            T = poses.get(obj.id)
+            if T is None:
+                self.data.qpos[adr : adr + 3] = (far_m + obj.id, far_m, 0.0)
+                self.data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
+            else:
+                pose = Pose.from_matrix(T)
+                self.data.qpos[adr : adr + 3] = pose.position_m
+                self.data.qpos[adr + 3 : adr + 7] = pose.quat_wxyz
         mujoco.mj_forward(self.model, self.data)
 
     def settle(self, seconds: float) -> None:

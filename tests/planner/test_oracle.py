@@ -50,19 +50,29 @@ def test_an_object_stacked_on_the_target_goes_first(planner):
     assert search.order(search.initial_poses()) == (2, 1)
 
 
-def test_the_demo_pocket_needs_both_side_boxes_removed(planner):
-    """The demo's mug sits between two tea boxes that each block its grasps: 3 picks."""
+def test_a_target_hidden_behind_a_box_needs_the_box_removed(planner):
+    """Graspable but unseen: a tall box between the camera and the target goes first."""
+    scene = scene_of(box(1, (0.04, 0.04, 0.06), (0.62, 0.0, 0.0)),
+                     box(2, (0.05, 0.12, 0.16), (0.52, 0.0, 0.0)))  # fmt: skip
+    search = OracleSearch(scene, planner)
+    assert search.visibility.occluders(search.initial_poses(), 1) == {2}
+    assert search.order(search.initial_poses()) == (2, 1)
+
+
+def test_the_demo_pocket_needs_the_front_box_and_both_side_boxes_removed(planner):
+    """The demo's mug is hidden by the front box and its grasps blocked by the two tea
+    boxes: all three go before it, 4 picks."""
     search = OracleSearch(load_scene(SCENE_DIR / "demo.json"), planner)
     order = search.order(search.initial_poses())
-    assert order is not None and order[-1] == 1 and set(order[:-1]) == {3, 4}
+    assert order is not None and order[-1] == 1 and set(order[:-1]) == {2, 3, 4}
 
 
 def test_moved_poses_change_the_order(planner):
-    """Moving one tea box far away (as if picked) leaves one removal before the target."""
+    """With one tea box moved far away (as if picked) the front box and the other remain."""
     search = OracleSearch(load_scene(SCENE_DIR / "demo.json"), planner)
     poses = search.initial_poses()
     poses[3] = Pose((0.55, 0.35, 0.0)).matrix()
-    assert search.order(poses) == (4, 1)
+    assert search.order(poses) == (2, 4, 1)
 
 
 def select_request(candidates: list[int]) -> m.SelectRequest:
@@ -77,15 +87,15 @@ def select_request(candidates: list[int]) -> m.SelectRequest:
 
 def test_service_answers_the_first_object_of_an_optimal_order():
     """Over a local cell the ORACLE reads the simulator's state and scene file and answers
-    a tea box; restricted to other candidates it still answers one of them."""
+    the first of the optimal order; restricted to other candidates it answers one of them."""
     oracle = OraclePolicy("local")
     cell = LocalCell("local", [SimService(SimConfig(scene="demo")), oracle])
     oracle.on_connect(cell)
     reply = oracle.select(select_request([2, 3, 4, 5, 6, 7]))
-    assert reply.object_id == 3 and reply.policy == "oracle"
-    assert "reference bound" in reply.rationale and "[3, 4, 1]" in reply.rationale
-    other = oracle.select(select_request([2, 5]))
-    assert other.object_id in (2, 5)
+    assert reply.object_id == 2 and reply.policy == "oracle"
+    assert "reference bound" in reply.rationale and "[2, 3, 4, 1]" in reply.rationale
+    other = oracle.select(select_request([5, 6]))
+    assert other.object_id in (5, 6)
 
 
 def test_unconnected_service_is_unavailable():

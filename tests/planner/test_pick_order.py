@@ -60,3 +60,10 @@ def test_graspable_needs_some_set_inside_the_removed_ones():
     assert not graspable(options, 1, fs(2))
     assert graspable(options, 1, fs(2, 3)) and graspable(options, 1, fs(4, 9))
     assert not graspable(options, 7, fs(1, 2))  # unknown objects are never graspable
+
+
+def test_an_unseen_target_waits_for_its_occluder():
+    """Graspable now but seen only once 3 is gone: 3 first (lowest-id ties do not matter)."""
+    options = {1: (E,), 2: (E,), 3: (E,)}
+    assert plan_pick_order(options, target=1, seen=lambda removed: 3 in removed) == (3, 1)
+    assert plan_pick_order(options, target=1, seen=lambda removed: False) is None

@@ -23,6 +23,17 @@ class PolicyService(Service):
     def endpoints(self) -> list[Endpoint]:
         return [Endpoint(K.POLICY_SELECT, m.SelectRequest, self.select)]
 
+    def unready_reason(self) -> str:
+        """Why the policy cannot answer now ("" when it can), e.g. no API key and no cache.
+
+        Benchmarks read it from the health reply and skip the policy with this message.
+        """
+        return ""
+
+    def health_detail(self) -> dict[str, str]:
+        why = self.unready_reason()
+        return {"ready": "no", "why": why} if why else {"ready": "yes"}
+
     def choose(self, request: m.SelectRequest) -> tuple[int, str]:
         """(object id, rationale) for a request with at least one candidate."""
         raise NotImplementedError

@@ -26,7 +26,12 @@ from services.common.runtime import service_main
 from services.grasp.planner import GraspPlanner
 from services.planner.policies.base import PolicyService
 from services.planner.policies.pick_order import SearchLimits, plan_pick_order
-from services.planner.policies.privileged import TrueSurfaces, options_around
+from services.planner.policies.privileged import (
+    TrueSurfaces,
+    TrueVisibility,
+    VisibilityConfig,
+    options_around,
+)
 from services.sim.scene import Pose, Scene
 
 STATE_TIMEOUT_S = 20.0
@@ -35,36 +40,74 @@ STATE_TIMEOUT_S = 20.0
 class OracleSearch:
     """Optimal pick orders on one scene from true poses.
 
+    Renders on the thread that first calls `order`; `close` releases the renderer.
+
     Args:
         scene: the scene (true shapes).
         planner: the grasp planner the pipeline uses.
         limits: pick-order search bounds.
+        visibility: when the target counts as seen.
     """
 
-    def __init__(self, scene: Scene, planner: GraspPlanner, limits: SearchLimits | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        planner: GraspPlanner,
+        limits: SearchLimits | None = None,
+        visibility: VisibilityConfig | None = None,
+    ):
         self.scene = scene
         self.planner = planner
         self.limits = limits or SearchLimits()
         self.surfaces = TrueSurfaces(scene)
         self.table_z = float(scene.table.center_m[2])
+        self._visibility_config = visibility
+        self._visibility: TrueVisibility | None = None
+
+    @property
+    def visibility(self) -> TrueVisibility:
+        if self._visibility is None:
+            self._visibility = TrueVisibility(
+                self.scene, self.planner.robot, self._visibility_config
+            )
+        return self._visibility
 
     def order(
         self, poses: dict[int, np.ndarray], first: list[int] | None = None, seed: int = 0
     ) -> tuple[int, ...] | None:
-        """Shortest pick order ending with the target among the objects in `poses`."""
+        """Shortest pick order ending with the target among the objects in `poses`: each
+        object graspable in its turn, the target graspable and seen at the end."""
         target = self.scene.target.object_id
-        options = options_around(self.planner, self.surfaces, poses, self.table_z, target, seed)
-        return plan_pick_order(options, target, first=first, limits=self.limits)
+        hiding = self.visibility.occluders(poses, target)
+        options = options_around(
+            self.planner, self.surfaces, poses, self.table_z, target, seed, also=hiding
+        )
+        seen_cache: dict[frozenset[int], bool] = {}
+
+        def seen(removed: frozenset[int]) -> bool:
+            if removed not in seen_cache:
+                seen_cache[removed] = self.visibility.seen(poses, removed, target)
+            return seen_cache[removed]
+
+        return plan_pick_order(options, target, first=first, limits=self.limits, seen=seen)
 
     def initial_poses(self) -> dict[int, np.ndarray]:
         """The scene file's poses (the settled start state)."""
         return {o.id: o.pose.matrix() for o in self.scene.objects}
 
+    def close(self) -> None:
+        if self._visibility is not None:
+            self._visibility.close()
+            self._visibility = None
+
 
 def reference_pick_count(scene: Scene, planner: GraspPlanner | None = None) -> int | None:
     """The ORACLE's optimal pick count of `scene` from its start state (None: no order found)."""
     search = OracleSearch(scene, planner or GraspPlanner())
-    order = search.order(search.initial_poses())
+    try:
+        order = search.order(search.initial_poses())
+    finally:
+        search.close()
     return None if order is None else len(order)
 
 
@@ -104,6 +147,8 @@ class OraclePolicy(PolicyService):
             doc = self._sim(K.SIM_SCENE, m.SceneDocumentRequest(), m.SceneDocument)
             scene = Scene.from_dict(json.loads(doc.scene_json))
             if self._search is None or scene != self._search.scene:
+                if self._search is not None:
+                    self._search.close()
                 self._search = OracleSearch(scene, self.planner, self.limits)
             self._episode_id = episode_id
         return self._search
@@ -122,15 +167,24 @@ class OraclePolicy(PolicyService):
         order = search.order(poses, first=candidates, seed=request.seed)
         if order is not None and order[0] in candidates:
             return order[0], f"reference bound: optimal order {list(order)} ({len(order)} picks)"
-        return self._fallback(request, candidates)
+        return self._fallback(request, candidates, search, poses)
 
-    def _fallback(self, request: m.SelectRequest, candidates: list[int]) -> tuple[int, str]:
-        """No optimal order starts with a graspable candidate: the target's main blocker."""
-        weight = {e.blocker: e.weight for e in request.blocked_by if e.blocked == request.target_id}
-        best = max(candidates, key=lambda c: (weight.get(c, 0.0), -c))
+    def _fallback(
+        self,
+        request: m.SelectRequest,
+        candidates: list[int],
+        search: OracleSearch,
+        poses: dict[int, np.ndarray],
+    ) -> tuple[int, str]:
+        """No optimal order starts with a candidate: the one whose removal shows most of
+        the target, then the target's main blocker by the request's weights."""
+        target = request.target_id
+        weight = {e.blocker: e.weight for e in request.blocked_by if e.blocked == target}
+        shown = {c: search.visibility.fraction(poses, frozenset({c}), target) for c in candidates}
+        best = max(candidates, key=lambda c: (round(shown[c], 2), weight.get(c, 0.0), -c))
         return best, (
-            f"reference bound: no order within {self.limits.max_removals} removals starts "
-            f"with a graspable candidate; removing the target's main blocker"
+            f"reference bound: no order within {self.limits.max_removals} removals starts with "
+            f"a candidate; removing the one that shows most of the target ({shown[best]:.0%})"
         )
 
 

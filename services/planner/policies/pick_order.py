@@ -1,7 +1,9 @@
 """The fewest picks that make a target graspable, searched over pick orders.
 
 Input is each object's minimal blocker sets (`privileged.Options`): object i can be grasped
-once any one of its sets has been removed; the empty set means it can be grasped now.
+once any one of its sets has been removed; the empty set means it can be grasped now. The
+target must also be seen by the camera (an optional test on the removed set), since the
+pipeline grasps only what perception sees.
 Removing objects only ever frees grasps in this model, so the state of the search is the
 *set* of objects removed so far, and breadth-first search over those sets finds an order with
 the fewest removals: every object in it is graspable when its turn comes, and the target is
@@ -11,7 +13,7 @@ pick.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from services.planner.policies.privileged import Options
@@ -35,6 +37,7 @@ def plan_pick_order(
     target: int,
     first: Iterable[int] | None = None,
     limits: SearchLimits | None = None,
+    seen: Callable[[frozenset[int]], bool] | None = None,
 ) -> tuple[int, ...] | None:
     """The shortest pick order that ends with the target, or None within the limits.
 
@@ -44,13 +47,19 @@ def plan_pick_order(
         first: when given, the first pick must be one of these (e.g. the objects the
             pipeline can grasp now); the target itself is always allowed first.
         limits: search bounds.
+        seen: whether the camera sees the target once a set of objects is gone; the
+            target counts as reachable only when graspable and seen. Always seen if None.
 
     Returns:
         Object ids in pick order, the target last; ties go to the lowest ids.
     """
     lim = limits or SearchLimits()
+
+    def reachable(removed: frozenset[int]) -> bool:
+        return graspable(options, target, removed) and (seen is None or seen(removed))
+
     start: frozenset[int] = frozenset()
-    if graspable(options, target, start):
+    if reachable(start):
         return (target,)
     movable = sorted(oid for oid in options if oid != target)
     allowed_first = set(movable if first is None else first)
@@ -72,7 +81,7 @@ def plan_pick_order(
                 if after in parent:
                     continue
                 parent[after] = (removed, oid)
-                if graspable(options, target, after):
+                if reachable(after):
                     return (*_order(parent, after), target)
                 nxt.append(after)
         if not nxt:

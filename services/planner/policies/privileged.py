@@ -1,9 +1,12 @@
 """Ground-truth grasp options from privileged geometry: the true meshes at the true poses.
 
 The ORACLE and the dataset's pruning both need to know, for every object on the table, which
-sets of other objects block its grasps. Perception's clouds show only what the camera sees;
-here every object's whole surface (its scene mesh, minus the faces it rests on) is sampled at
-the simulator's pose and handed to the same grasp planner the pipeline uses. Its
+sets of other objects block its grasps, and whether the camera would see the target once
+some objects are gone (the pipeline can only grasp what perception sees).
+
+Perception's clouds show only what the camera sees; here every object's whole surface (its
+scene mesh, minus the faces it rests on) is sampled at the simulator's pose and handed to
+the same grasp planner the pipeline uses. Its
 `blocker_sets` then say: object i can be grasped once any one of these sets is removed.
 
 Never give this to a policy that is evaluated as a method; it is ground truth.
@@ -19,8 +22,11 @@ import trimesh
 
 from protocol.errors import InvalidRequest
 from services.grasp.planner import GraspPlanner, ObjectGrasps
+from services.robot import RobotModel
+from services.sim.camera import Camera
 from services.sim.meshes import shape_parts
 from services.sim.scene import Scene, Shape
+from services.sim.simulator import OBSERVE_Q, Simulator
 
 Options = dict[int, tuple[frozenset[int], ...]]  # object id -> minimal blocker sets
 
@@ -105,19 +111,21 @@ def options_around(
     table_z: float,
     target: int,
     seed: int = 0,
+    also: Iterable[int] = (),
 ) -> Options:
     """Blocker sets of the target and of every object that could matter for reaching it.
 
-    Starts from the target, then plans for the objects in its blocker sets, then for theirs,
-    and so on: an object no chain of blockers leads to never needs to move first. Objects
-    resting on an object join each of its sets: lifting it would carry or tip them.
+    Starts from the target (and `also`, e.g. the objects hiding it), then plans for the
+    objects in their blocker sets, then for theirs, and so on: an object no chain of
+    blockers leads to never needs to move first. Objects resting on an object join each of
+    its sets: lifting it would carry or tip them.
     """
     if target not in poses:
         raise InvalidRequest(f"target {target} is not on the table", present=sorted(poses))
     points, normals = surfaces.clouds(poses)
     loads = resting_on(points, table_z)
     options: Options = {}
-    frontier = [target]
+    frontier = sorted({target, *also})
     while frontier:
         plan = planner.plan(points, normals, table_z, seed, only=frontier)
         for oid, g in plan.items():  # what rests on an object must go before it
@@ -151,3 +159,69 @@ def resting_on(
             if np.any(near & inside):
                 loads.setdefault(a, set()).add(b)
     return {a: frozenset(bs) for a, bs in loads.items()}
+
+
+@dataclass(frozen=True)
+class VisibilityConfig:
+    """When the target counts as seen in a scratch render."""
+
+    width_px: int = 320  # render size; perception's camera is 640x480 with the same view
+    height_px: int = 240
+    # Visible pixels over the pixels of the target rendered alone: perception needs a good
+    # share of the target's top and front to find a grasp on a single view.
+    min_fraction: float = 0.5
+
+
+class TrueVisibility:
+    """How much of the target the scene camera sees when some objects are gone.
+
+    A scratch MuJoCo copy of the scene with the arm at the observe pose, rendered (ground
+    truth segmentation only) with the removed objects moved out of view. Create and use it
+    on one thread (its GL context is that thread's); `close` releases it.
+
+    Args:
+        scene: the scene.
+        robot: the shared robot model.
+        config: render size and threshold.
+    """
+
+    def __init__(
+        self, scene: Scene, robot: RobotModel, config: VisibilityConfig | None = None
+    ) -> None:
+        self.config = config or VisibilityConfig()
+        c = self.config
+        self.sim = Simulator(scene, robot, c.width_px, c.height_px)
+        self.sim.reset(OBSERVE_Q)
+        self.camera = Camera(self.sim.model, [o.id for o in scene.objects], c.width_px, c.height_px)
+        self._alone: dict[tuple[int, bytes], int] = {}
+
+    def pixels(self, poses: dict[int, np.ndarray], target: int) -> int:
+        """Target pixels with the objects in `poses` at their poses and no others."""
+        self.sim.place_objects(poses)
+        return int(np.count_nonzero(self.camera.segmentation(self.sim.data) == target))
+
+    def fraction(self, poses: dict[int, np.ndarray], removed: frozenset[int], target: int) -> float:
+        """Visible share of the target once `removed` are gone (0 when it is out of view)."""
+        key = (target, np.asarray(poses[target]).tobytes())
+        if key not in self._alone:
+            self._alone[key] = self.pixels({target: poses[target]}, target)
+        alone = self._alone[key]
+        if alone == 0:
+            return 0.0
+        kept = {oid: T for oid, T in poses.items() if oid not in removed}
+        return self.pixels(kept, target) / alone
+
+    def occluders(self, poses: dict[int, np.ndarray], target: int) -> set[int]:
+        """Objects that cover some pixel of the target as seen alone."""
+        self.sim.place_objects({target: poses[target]})
+        alone = self.camera.segmentation(self.sim.data) == target
+        self.sim.place_objects(poses)
+        covering = self.camera.segmentation(self.sim.data)[alone]
+        return {int(i) for i in np.unique(covering)} - {0, target}
+
+    def seen(self, poses: dict[int, np.ndarray], removed: frozenset[int], target: int) -> bool:
+        """Whether the target is visible enough once `removed` are gone."""
+        return self.fraction(poses, removed, target) >= self.config.min_fraction
+
+    def close(self) -> None:
+        self.camera.close()
