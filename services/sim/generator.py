@@ -12,6 +12,7 @@ random comes from `numpy.random.default_rng(seed)`, so a seed always gives the s
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -23,19 +24,30 @@ from services.sim.camera import Camera
 from services.sim.generator_config import DEMO_BIN, GeneratorConfig
 from services.sim.generator_layout import PALETTE, STACK_MARGIN_M, Item, Packer, draw_shape
 from services.sim.generator_layout import size_word as size_word
-from services.sim.scene import BoxShape, ObjectSpec, Pose, Scene, Shape, TargetSpec
+from services.sim.scene import (
+    BoxShape,
+    ObjectSpec,
+    Pose,
+    Provenance,
+    Scene,
+    Shape,
+    TargetSpec,
+)
 from services.sim.simulator import OBSERVE_Q, Simulator
 from services.sim.world import CAMERA_POS_M, object_body_name
 
 __all__ = [
     "DEMO_BIN",
+    "GENERATOR_VERSION",
     "GeneratorConfig",
+    "TargetCheck",
     "Visibility",
     "generate_scene",
     "object_visibility",
     "size_word",
 ]
 
+GENERATOR_VERSION = "torc.generator/1"  # bump when the same seed would give another scene
 _FAR_M = 20.0  # objects moved this far along x leave the camera's view [m]
 
 
@@ -93,6 +105,7 @@ def _yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
 
 
 XYYaw = tuple[float, float, float]
+TargetCheck = Callable[[Scene], str | None]  # scene -> None (keep) or why the target is pruned
 
 
 def _stack_on(
@@ -234,15 +247,20 @@ def _settle(
     return None
 
 
-def generate_scene(seed: int, config: GeneratorConfig | None = None) -> Scene:
+def generate_scene(
+    seed: int, config: GeneratorConfig | None = None, accept: TargetCheck | None = None
+) -> Scene:
     """A settled cluttered scene with a mostly hidden target, determined by `seed`.
 
     Args:
         seed: random seed; the same seed and config always give the same scene.
         config: generator settings; `GeneratorConfig()` when None.
+        accept: called with the scene for each hidden candidate target in turn (a random
+            order); returns None to keep it or the reason it is pruned. All kept when None.
 
     Raises:
-        ConfigError: no layout out of `max_attempts` kept enough objects and a hidden target.
+        ConfigError: no layout out of `max_attempts` kept enough objects and an accepted
+            hidden target; `evidence["failures"]` lists why each attempt failed.
     """
     cfg = GeneratorConfig() if config is None else config
     rng = np.random.default_rng(seed)
@@ -258,19 +276,29 @@ def generate_scene(seed: int, config: GeneratorConfig | None = None) -> Scene:
             failures.append(f"attempt {attempt}: too many objects rejected while settling")
             continue
         sim, alive = settled
-        scene = _with_target(rng, sim, items, alive, cfg, seed)
+        scene, pruned = _with_target(rng, sim, items, alive, cfg, seed, accept)
         if scene is not None:
             return scene
-        failures.append(f"attempt {attempt}: no object below the visible fraction")
+        why = "; ".join(pruned) if pruned else "no object below the visible fraction"
+        failures.append(f"attempt {attempt}: {why}")
     raise ConfigError(
         f"seed {seed}: no scene after {cfg.max_attempts} attempts", seed=seed, failures=failures
     )
 
 
 def _with_target(
-    rng, sim: Simulator, items: list[Item], alive: list[int], cfg: GeneratorConfig, seed: int
-) -> Scene | None:
-    """The final scene from the settled `sim`, or None when no object is hidden enough."""
+    rng,
+    sim: Simulator,
+    items: list[Item],
+    alive: list[int],
+    cfg: GeneratorConfig,
+    seed: int,
+    accept: TargetCheck | None,
+) -> tuple[Scene | None, list[str]]:
+    """The final scene from the settled `sim` with the first hidden object `accept` keeps.
+
+    Returns (scene, []) or (None, the pruning reasons of every hidden candidate).
+    """
     supports = {items[k].support for k in alive}
     camera = Camera(sim.model, [k + 1 for k in alive], *cfg.render_size_px)
     try:
@@ -284,9 +312,27 @@ def _with_target(
         if vis[oid].alone_px >= cfg.min_alone_pixels
         and vis[oid].fraction < cfg.max_visible_fraction
     ]
-    if not hidden:
-        return None
-    target_k = hidden[int(rng.integers(len(hidden)))] - 1
+    reasons = []
+    for oid in (hidden[i] for i in rng.permutation(len(hidden))):
+        scene = _scene_with_target(rng, sim, items, alive, oid - 1, vis[oid].fraction, cfg, seed)
+        why = None if accept is None else accept(scene)
+        if why is None:
+            return scene, []
+        reasons.append(f"target {scene.object(scene.target.object_id).name}: {why}")
+    return None, reasons
+
+
+def _scene_with_target(
+    rng,
+    sim: Simulator,
+    items: list[Item],
+    alive: list[int],
+    target_k: int,
+    visible_fraction: float,
+    cfg: GeneratorConfig,
+    seed: int,
+) -> Scene:
+    """The scene file of the settled `sim` with item `target_k` as the target."""
     colours = {k: items[k].colour for k in alive}
     target_colour, target_kind = colours[target_k], items[target_k].shape.kind
     others = [c for c in PALETTE if c != target_colour]
@@ -315,13 +361,15 @@ def _with_target(
         )
     target_id = alive.index(target_k) + 1
     description = f"the {size_word(items[target_k].shape)} {target_colour} {target_kind}"
-    frac = vis[target_k + 1].fraction
     return Scene(
-        name=f"clutter_{seed}",
+        name=f"clutter_{seed:04d}",
         seed=seed,
-        description=f"{len(objects)} packed objects; {description} is {frac:.0%} visible.",
+        description=(
+            f"{len(objects)} packed objects; {description} is {visible_fraction:.0%} visible."
+        ),
         table=cfg.table,
         bin=cfg.bin,
         target=TargetSpec(target_id, description),
         objects=tuple(objects),
+        provenance=Provenance(generator=GENERATOR_VERSION),
     )

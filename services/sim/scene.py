@@ -50,6 +50,7 @@ __all__ = [
     "MugShape",
     "ObjectSpec",
     "Pose",
+    "Provenance",
     "Scene",
     "Shape",
     "TableSpec",
@@ -161,6 +162,33 @@ class TargetSpec:
 
 
 @dataclass(frozen=True)
+class Provenance:
+    """Where a generated scene comes from, and its reference figures (dataset scenes only).
+
+    Attributes:
+        generator: generator version that made it from `Scene.seed` (``torc.generator/1``).
+        oracle_picks: the ORACLE's optimal pick count from the start state, the target's pick
+            included (0 = not computed).
+        oracle_episode_picks: picks the ORACLE took with the real pipeline when the scene was
+            kept for the dataset (0 = not run).
+    """
+
+    generator: str
+    oracle_picks: int = 0
+    oracle_episode_picks: int = 0
+
+    @classmethod
+    def from_dict(cls, raw: dict[str, Any], where: str) -> Provenance:
+        counts = {}
+        for key in ("oracle_picks", "oracle_episode_picks"):
+            value = raw.get(key, 0)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise fail(f"{where}.{key}", f"must be an integer >= 0, got {value!r}")
+            counts[key] = value
+        return cls(generator=read_text(raw, "generator", where), **counts)
+
+
+@dataclass(frozen=True)
 class Scene:
     """A whole scene file."""
 
@@ -171,6 +199,7 @@ class Scene:
     bin: BinSpec
     target: TargetSpec
     objects: tuple[ObjectSpec, ...]
+    provenance: Provenance | None = None  # generated scenes only
     schema: str = SCHEMA
 
     def object(self, object_id: int) -> ObjectSpec:
@@ -217,6 +246,12 @@ class Scene:
         if tg.get("object_id") not in ids:
             raise fail("target.object_id", f"must be one of {ids}, got {tg.get('object_id')!r}")
         target = TargetSpec(tg["object_id"], read_text(tg, "description", "target"))
+        prov = raw.get("provenance")
+        provenance = (
+            None
+            if prov is None
+            else Provenance.from_dict(read_section(prov, "provenance"), "provenance")
+        )
         return cls(
             name=read_text(raw, "name", "scene"),
             seed=seed,
@@ -225,6 +260,7 @@ class Scene:
             bin=bin_,
             target=target,
             objects=objects,
+            provenance=provenance,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -245,7 +281,7 @@ class Scene:
                     "rgba": list(o.rgba),
                 }
             )
-        return {
+        out: dict[str, Any] = {
             "schema": self.schema,
             "name": self.name,
             "seed": self.seed,
@@ -255,6 +291,9 @@ class Scene:
             "target": dataclasses.asdict(self.target),
             "objects": objects,
         }
+        if self.provenance is not None:
+            out["provenance"] = dataclasses.asdict(self.provenance)
+        return out
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
