@@ -1,0 +1,344 @@
+"""`torc bench`: every chosen policy on every scene for N trials, in cells side by side.
+
+Each episode is a fresh reset of its scene in a cell where every service is its own process.
+Finished episodes are appended to ``<out>/episodes.jsonl`` as they end; rerunning the same
+command skips them, so a crashed or interrupted run resumes where it stopped. At the end the
+report (`report.py`) is written beside the JSONL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import zlib
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+
+from protocol import keys as K
+from protocol import messages as m
+from protocol.errors import ConfigError, TorcError
+from services.bench.cells import CellPool, EpisodeJob, bench_manifest
+from services.bench.records import (
+    EpisodeRecord,
+    StepTimes,
+    append_record,
+    drop_torn_tail,
+    finished_keys,
+    load_records,
+)
+from services.bench.report import write_report
+from services.bench.stats import markdown_table, summarize
+from services.common.service import VERSION
+from services.launch.manifest import Manifest, load_manifest
+from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
+from services.planner.policies.oracle import reference_pick_count
+from services.sim.scene import Scene, load_scene
+from services.sim.service import SCENE_DIR
+
+EPILOG = """examples:
+  torc bench --trials 2 --limit 5             RANDOM and ORACLE, first 5 dataset scenes
+  torc bench --policies random --out out/r    one policy into its own folder
+  torc bench                                  the paper's run: 40 scenes x 10 trials
+
+Results: DIR/episodes.jsonl (one line per episode), DIR/report.html with the summary
+table and the plots (success_rate.png, picks.png, compute_time.png, drop_rate.png),
+service logs in DIR/logs/. Rerun the same command to resume an interrupted run: finished
+episodes are skipped. ORACLE reads privileged simulator state: it is a reference bound.
+"""
+DEFAULT_SCENES = "clutter_*.json"  # the committed dataset in data/scenes/
+MAX_ATTEMPTS = 2  # an episode ended by a service error is run once more before it is recorded
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class BenchPlan:
+    """One benchmark run.
+
+    Attributes:
+        policies: selection policies, in report order.
+        trials: episodes per scene and policy.
+        scene_paths: scene files, in run order.
+        out_dir: JSONL, report, logs.
+        cells: cells side by side.
+        seed: run seed; episode seeds derive from it, the scene and the trial.
+        max_picks: pick budget per episode.
+    """
+
+    policies: tuple[str, ...]
+    trials: int
+    scene_paths: tuple[Path, ...]
+    out_dir: Path
+    cells: int
+    seed: int = 0
+    max_picks: int = 10
+
+    @property
+    def jsonl(self) -> Path:
+        return self.out_dir / "episodes.jsonl"
+
+
+def episode_seed(run_seed: int, scene: str, trial: int) -> int:
+    """Seed of one trial: the same for every policy (paired comparison), stable across runs."""
+    return zlib.crc32(f"{run_seed}/{scene}/{trial}".encode())
+
+
+def find_scenes(spec: str | None, limit: int | None) -> list[Path]:
+    """Scene files from a folder, a glob or one file (default: data/scenes/clutter_*.json),
+    sorted by name, the first `limit` of them."""
+    if spec is None:
+        paths = sorted(SCENE_DIR.glob(DEFAULT_SCENES))
+    else:
+        p = Path(spec)
+        if p.is_dir():
+            paths = sorted(p.glob("*.json"))
+        elif p.is_file():
+            paths = [p]
+        else:
+            paths = sorted(Path(g) for g in glob.glob(spec))
+    if not paths:
+        raise ConfigError(f"no scene files match {spec or str(SCENE_DIR / DEFAULT_SCENES)!r}")
+    return paths[:limit] if limit is not None else paths
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT, capture_output=True,
+            text=True, timeout=5, check=False,
+        )  # fmt: skip
+    except OSError:
+        return ""
+    return out.stdout.strip()
+
+
+class Progress:
+    """One line per finished episode: a bar, success so far, elapsed and time left."""
+
+    def __init__(self, total: int, done: int, out=sys.stdout) -> None:
+        self.total, self.done, self.out = total, done, out
+        self.ran = self.ok = self.errors = 0
+        self.t0 = time.monotonic()
+
+    def episode(self, text: str, success: bool, error: bool = False) -> None:
+        self.done += not error
+        self.ran += not error
+        self.ok += success
+        self.errors += error
+        elapsed = time.monotonic() - self.t0
+        left = elapsed / self.ran * (self.total - self.done) if self.ran else float("nan")
+        filled = int(20 * self.done / self.total) if self.total else 20
+        bar = "#" * filled + "." * (20 - filled)
+        line = (
+            f"[{bar}] {self.done}/{self.total} | success {self.ok}/{self.ran} this run"
+            + (f" | {self.errors} errors" if self.errors else "")
+            + f" | {_hms(elapsed)} elapsed, ~{_hms(left)} left | {text}"
+        )
+        print(line, file=self.out, flush=True)
+
+    def note(self, text: str) -> None:
+        print(f"[bench] {text}", file=self.out, flush=True)
+
+
+def _hms(seconds: float) -> str:
+    if seconds != seconds:  # NaN
+        return "?"
+    s = int(seconds)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def _record(
+    job: EpisodeJob, result: m.EpisodeResult, oracle: int | None, versions, ns
+) -> EpisodeRecord:
+    steps = tuple(
+        StepTimes(s.step, s.policy, s.object_id, s.outcome, dict(s.service_s), s.step_s)
+        for s in result.steps
+    )
+    return EpisodeRecord(
+        scene=job.scene, policy=job.policy, trial=job.trial, seed=job.seed,
+        success=result.success, reason=result.reason, detail=result.detail,
+        picks=result.picks, drops=result.drops, oracle_picks=oracle,
+        episode_s=result.total_s, steps=steps, versions=versions, cell=ns,
+    )  # fmt: skip
+
+
+def check_policies(pool: CellPool, policies: tuple[str, ...], log) -> tuple[str, ...]:
+    """The policies that are ready; the others are skipped with the reason their service gives
+    (e.g. a VLM policy without an API key or cached answers)."""
+    ready = []
+    for name in policies:
+        try:
+            health = pool.health(K.policy_service(name))
+        except TorcError as exc:
+            log(f"[bench] skipping policy {name!r}: its service does not answer ({exc})")
+            continue
+        if health.detail.get("ready", "yes") != "yes":
+            log(f"[bench] skipping policy {name!r}: {health.detail.get('why', 'not ready')}")
+            continue
+        ready.append(name)
+    return tuple(ready)
+
+
+def _run_header(plan: BenchPlan) -> dict[str, object]:
+    return {"seed": plan.seed, "max_picks": plan.max_picks}
+
+
+def _check_resume(plan: BenchPlan) -> None:
+    """Refuse to mix runs with another seed or pick budget in one folder."""
+    path = plan.out_dir / "bench.json"
+    header = _run_header(plan)
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old != header:
+            raise ConfigError(
+                f"{plan.out_dir} holds a run with {old}; this one has {header}: "
+                "use another --out or the same settings"
+            )
+    else:
+        path.write_text(json.dumps(header) + "\n")
+
+
+def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=print) -> Path:
+    """Run what `plan` asks (skipping finished episodes) and write the report; its path."""
+    plan.out_dir.mkdir(parents=True, exist_ok=True)
+    _check_resume(plan)
+    if drop_torn_tail(plan.jsonl):
+        log(f"[bench] cut a torn last line from {plan.jsonl} (an interrupted write)")
+    scenes = [load_scene(p) for p in plan.scene_paths]
+    oracle_picks = {s.name: _reference_picks(s) for s in scenes}
+    done = finished_keys(load_records(plan.jsonl))
+    jobs = [
+        EpisodeJob(s.name, p.resolve(), policy, trial, episode_seed(plan.seed, s.name, trial),
+                   plan.max_picks)
+        for trial in range(plan.trials)
+        for s, p in zip(scenes, plan.scene_paths, strict=True)
+        for policy in plan.policies
+    ]  # fmt: skip
+    todo = [j for j in jobs if (j.scene, j.policy, j.trial) not in done]
+    log(
+        f"[bench] {len(scenes)} scenes x {plan.trials} trials x {len(plan.policies)} policies "
+        f"= {len(jobs)} episodes; {len(jobs) - len(todo)} already in {plan.jsonl}, "
+        f"{len(todo)} to run in {plan.cells} cell(s)"
+    )
+    if todo:
+        versions = {"torc": VERSION, "mujoco": mujoco.__version__, "git": _git_commit()}
+        gen = {s.name: s.provenance.generator if s.provenance else "hand-built" for s in scenes}
+        t0 = time.monotonic()
+        cells = min(plan.cells, len(todo))
+        with CellPool(cells, bench_manifest(manifest), plan.out_dir / "logs") as pool:
+            log(f"[bench] {cells} cell(s) up in {time.monotonic() - t0:.0f} s")
+            ready = check_policies(pool, plan.policies, log)
+            todo = [j for j in todo if j.policy in ready]
+            wanted = sum(j.policy in ready for j in jobs)
+            progress = Progress(wanted, wanted - len(todo))
+
+            attempts: Counter[EpisodeJob] = Counter()
+
+            def on_done(job: EpisodeJob, result: m.EpisodeResult | None, error: str, ns: str):
+                """Record the episode; True (run it again) after a first infrastructure error."""
+                name = f"{job.scene} {job.policy} t{job.trial}"
+                attempts[job] += 1
+                infra = result is None or result.reason == "service_error"
+                if infra and attempts[job] < MAX_ATTEMPTS:
+                    why = error or (result.detail if result else "")
+                    progress.note(f"{name}: service error, running it again: {why}")
+                    return True
+                if result is None:
+                    progress.episode(f"{name}: not recorded, the cell failed: {error}", False, True)
+                    return False
+                v = {**versions, "generator": gen[job.scene]}
+                append_record(plan.jsonl, _record(job, result, oracle_picks[job.scene], v, ns))
+                what = "success" if result.success else f"failure ({result.reason})"
+                progress.episode(
+                    f"{name}: {what}, {result.picks} picks, {result.total_s:.0f} s", result.success
+                )
+                return False
+
+            pool.run(todo, on_done, stop)
+    records = load_records(plan.jsonl)
+    if not records:
+        raise ConfigError("no episodes recorded; nothing to report")
+    notes = [
+        f"run seed {plan.seed}, pick budget {plan.max_picks}, {plan.cells} cell(s) on "
+        f"{os.cpu_count()} CPU cores",
+        "computation time = perception + grasp + policy + motion planning per step "
+        "(simulation and execution excluded)",
+    ]
+    html = write_report(records, plan.out_dir, notes=notes)
+    print(markdown_table(summarize(records)))
+    log(f"[bench] report: {html}")
+    return html
+
+
+def _reference_picks(scene: Scene) -> int | None:
+    """The ORACLE's optimal pick count: from the scene file, else searched now."""
+    if scene.provenance is not None and scene.provenance.oracle_picks > 0:
+        return scene.provenance.oracle_picks
+    return reference_pick_count(scene)
+
+
+def add_bench_args(parser: argparse.ArgumentParser) -> None:
+    """Flags of `torc bench`."""
+    parser.add_argument(
+        "--policies", default="random,oracle",
+        help="comma-separated selection policies (default random,oracle)",
+    )  # fmt: skip
+    parser.add_argument("--trials", type=int, default=10, help="trials per scene (default 10)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+    parser.add_argument(
+        "--scenes", default=None,
+        help="scene folder, glob or file (default data/scenes/clutter_*.json, the dataset)",
+    )  # fmt: skip
+    parser.add_argument("--out", type=Path, default=Path("out/bench"), help="results folder")
+    parser.add_argument(
+        "--cells", type=int, default=os.cpu_count() or 1,
+        help="cells side by side, each a full set of services (default: one per CPU core)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    parser.add_argument("--max-picks", type=int, default=10, help="pick budget (default 10)")
+    parser.add_argument(
+        "--manifest", default=DEFAULT_MANIFEST, help=f"services of each cell ({DEFAULT_MANIFEST})"
+    )
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the benchmark; 0 when every episode is recorded and the report written."""
+    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
+    try:
+        if args.trials < 1 or args.cells < 1 or (args.limit is not None and args.limit < 1):
+            raise ConfigError("--trials, --cells and --limit must be >= 1")
+        manifest = load_manifest(manifest_path(args.manifest))
+        served = [s.name for s in manifest.services]
+        unknown = [p for p in policies if K.policy_service(p) not in served]
+        if not policies or unknown:
+            available = [n.removeprefix("policy/") for n in served if n.startswith("policy/")]
+            raise ConfigError(
+                f"policies {unknown or list(policies)} are not in manifest {manifest.name!r}; "
+                f"available: {', '.join(available)}"
+            )
+        plan = BenchPlan(
+            policies=policies, trials=args.trials,
+            scene_paths=tuple(find_scenes(args.scenes, args.limit)), out_dir=args.out,
+            cells=args.cells, seed=args.seed, max_picks=args.max_picks,
+        )  # fmt: skip
+    except TorcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with stop_on_signals() as stop:
+        try:
+            run_bench(plan, manifest, stop)
+        except TorcError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+    if stop.is_set():
+        print(f"[bench] interrupted; rerun the same command to resume ({plan.jsonl})")
+        return 130
+    return 0

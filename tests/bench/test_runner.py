@@ -1,0 +1,128 @@
+"""`torc bench` pieces: scene discovery, trial seeds, argument errors, resume guard, and a tiny
+real run (slow) that is resumed."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from protocol.errors import ConfigError
+from services.bench.records import load_records
+from services.bench.runner import BenchPlan, _check_resume, episode_seed, find_scenes
+from services.launch.cli import main
+from services.sim.service import SCENE_DIR
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_default_scenes_are_the_dataset_sorted_and_limited():
+    """Without --scenes the dataset files are used in name order; --limit takes the first N."""
+    paths = find_scenes(None, None)
+    assert paths == sorted(paths) and all(p.name.startswith("clutter_") for p in paths)
+    assert find_scenes(None, 3) == paths[:3]
+    assert find_scenes(str(SCENE_DIR / "demo.json"), None) == [SCENE_DIR / "demo.json"]
+    with pytest.raises(ConfigError, match="no scene files"):
+        find_scenes("/nonexistent/*.json", None)
+
+
+def test_trial_seeds_are_stable_and_distinct():
+    """A trial's seed depends on run seed, scene and trial only (every policy gets it)."""
+    assert episode_seed(0, "clutter_0001", 3) == episode_seed(0, "clutter_0001", 3)
+    seeds = {episode_seed(0, f"clutter_{s:04d}", t) for s in range(40) for t in range(10)}
+    assert len(seeds) == 400
+    assert episode_seed(1, "clutter_0001", 3) != episode_seed(0, "clutter_0001", 3)
+
+
+def test_unknown_policy_and_bad_counts_exit_2(capsys):
+    """A policy the manifest does not serve is named with the available ones; exit 2."""
+    assert main(["bench", "--policies", "random,gpt9", "--out", "/tmp/unused"]) == 2
+    err = capsys.readouterr().err
+    assert "gpt9" in err and "random" in err and "oracle" in err
+    assert main(["bench", "--trials", "0"]) == 2
+
+
+def test_resume_refuses_another_seed(tmp_path: Path):
+    """A results folder keeps one run's seed and pick budget."""
+    plan = BenchPlan(("random",), 1, (), tmp_path, 1, seed=0, max_picks=10)
+    _check_resume(plan)
+    _check_resume(plan)  # same settings: fine
+    with pytest.raises(ConfigError, match="another --out"):
+        _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1, seed=5, max_picks=10))
+
+
+def bench(scenes: Path, out: Path, trials: int) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "services.launch.cli", "bench", "--policies", "random,oracle",
+           "--trials", str(trials), "--scenes", str(scenes), "--out", str(out), "--cells", "2",
+           "--max-picks", "6"]  # fmt: skip
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.slow
+def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
+    """2 scenes x RANDOM and ORACLE: one trial, then two: the second run only adds trial 1."""
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    for path in find_scenes(None, 2):
+        shutil.copy(path, scenes / path.name)
+    out = tmp_path / "run"
+    first = bench(scenes, out, trials=1)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 4
+    for name in ("report.html", "success_rate.png", "picks.png", "compute_time.png"):
+        assert (out / name).stat().st_size > 0
+    second = bench(scenes, out, trials=2)
+    assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-2000:]
+    assert "4 already in" in second.stdout + second.stderr
+    again = (out / "episodes.jsonl").read_text().splitlines()
+    assert again[:4] == lines and len(again) == 8
+    records = load_records(out / "episodes.jsonl")
+    assert {(r.policy, r.trial) for r in records} == {
+        (p, t) for p in ("random", "oracle") for t in (0, 1)
+    }
+    for r in records:
+        assert r.oracle_picks is not None and r.oracle_picks >= 2
+        assert r.success or r.reason != "target_picked"
+        assert r.versions["torc"] and r.versions["generator"] == "torc.generator/1"
+    assert "oracle (reference bound)" in (out / "report.html").read_text()
+    assert json.loads((out / "bench.json").read_text()) == {"seed": 0, "max_picks": 6}
+
+
+class PoolWithPolicies:
+    """Test double of CellPool.health: policy services answer from their own health()."""
+
+    def __init__(self, services):
+        self.services = {s.name: s for s in services}
+
+    def health(self, service: str):
+        from protocol.errors import ServiceUnavailable
+        from protocol.messages import HealthRequest
+
+        if service not in self.services:
+            raise ServiceUnavailable(f"nothing serves {service}")
+        return self.services[service].health(HealthRequest())
+
+
+def test_policies_that_are_not_ready_are_skipped_with_their_reason():
+    """A policy whose service says it is not ready (a VLM without key or cache) is skipped
+    with that reason; one that does not answer is skipped too; ready ones run."""
+    from services.bench.runner import check_policies
+    from services.planner.policies.random import RandomPolicy
+
+    class KeylessPolicy(RandomPolicy):
+        policy = "vlm_test"
+
+        def unready_reason(self) -> str:
+            return "no GEMINI_API_KEY and no cached answers"
+
+    lines: list[str] = []
+    pool = PoolWithPolicies([RandomPolicy(), KeylessPolicy()])
+    ready = check_policies(pool, ("random", "vlm_test", "absent"), lines.append)  # type: ignore[arg-type]
+    assert ready == ("random",)
+    assert any("vlm_test" in line and "GEMINI_API_KEY" in line for line in lines)
+    assert any("absent" in line and "does not answer" in line for line in lines)
