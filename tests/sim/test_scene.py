@@ -33,6 +33,20 @@ def test_demo_round_trips_through_json(tmp_path: Path) -> None:
     assert {"box", "mug", "bottle"} <= kinds
 
 
+def test_dataset_scene_with_provenance_round_trips(tmp_path: Path) -> None:
+    """A dataset scene keeps its generator version and ORACLE counts through save and load;
+    a negative count is named as the bad field."""
+    path = sorted(DEMO.parent.glob("clutter_*.json"))[0]
+    scene = load_scene(path)
+    assert scene.provenance is not None and scene.provenance.oracle_picks >= 2
+    save_scene(scene, tmp_path / "copy.json")
+    assert load_scene(tmp_path / "copy.json") == scene
+    raw = json.loads(path.read_text())
+    raw["provenance"]["oracle_picks"] = -1
+    with pytest.raises(ConfigError, match="provenance.oracle_picks"):
+        Scene.from_dict(raw)
+
+
 def test_bad_field_is_named(demo_raw: dict) -> None:
     """A negative radius fails with the path of the offending field."""
     raw = copy.deepcopy(demo_raw)
