@@ -1,7 +1,8 @@
 """Procedural cluttered scenes: packed, physically settled, with a mostly hidden target.
 
-`generate_scene(seed, config)` draws 8-20 objects (boxes, cylinders, mugs, bottles), packs
-them in tight clusters in the reachable, camera-visible part of the table (a "pocket":
+`generate_scene(seed, config)` draws 8-20 objects (boxes, cylinders, mugs, bottles, bowls,
+irregular convex blobs), packs them in tight clusters in the reachable, camera-visible part
+of the table (a "pocket":
 a small object with a tall box between it and the camera, and a few small objects stacked
 on wide low boxes), drops them a few mm onto their rest poses in MuJoCo with the arm at
 `OBSERVE_Q`, rejects objects that fell, tilted, drifted or interpenetrate, and picks as the
@@ -47,7 +48,7 @@ __all__ = [
     "size_word",
 ]
 
-GENERATOR_VERSION = "torc.generator/1"  # bump when the same seed would give another scene
+GENERATOR_VERSION = "torc.generator/2"  # bump when the same seed would give another scene
 _FAR_M = 20.0  # objects moved this far along x leave the camera's view [m]
 
 

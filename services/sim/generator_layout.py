@@ -14,7 +14,15 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from services.sim.generator_config import GeneratorConfig
-from services.sim.scene import BottleShape, BoxShape, CylinderShape, MugShape, Shape
+from services.sim.scene import (
+    BottleShape,
+    BowlShape,
+    BoxShape,
+    CylinderShape,
+    HullShape,
+    MugShape,
+    Shape,
+)
 
 # Named colours (rgba); names appear in target descriptions. No brown: the table is brown.
 PALETTE: dict[str, tuple[float, float, float, float]] = {
@@ -34,9 +42,16 @@ GRASP_WIDTH_M = 0.065  # every object has a horizontal extent at most this [m] (
 STACK_MARGIN_M = 0.008  # a stacked object's footprint stays this far inside its base's top
 _CIRCLE_SIDES = 16
 _MARCH_STEP_M = 0.003
-_KIND_WEIGHTS = {"box": 0.35, "cylinder": 0.25, "mug": 0.2, "bottle": 0.2}
+_KIND_WEIGHTS = {"box": 0.3, "cylinder": 0.2, "mug": 0.15, "bottle": 0.15, "bowl": 0.1, "hull": 0.1}
 # Bounding-box volume [m^3] above which an object of that kind is called "large".
-LARGE_VOLUME_M3 = {"box": 6e-4, "cylinder": 2.5e-4, "mug": 3.5e-4, "bottle": 6e-4}
+LARGE_VOLUME_M3 = {
+    "box": 6e-4,
+    "cylinder": 2.5e-4,
+    "mug": 3.5e-4,
+    "bottle": 6e-4,
+    "bowl": 2.5e-4,
+    "hull": 2e-4,
+}
 
 
 @dataclass(frozen=True)
@@ -87,7 +102,7 @@ def draw_shape(rng: np.random.Generator, role: str) -> Shape:
         return BoxShape((_u(rng, 0.058, GRASP_WIDTH_M), _u(rng, 0.08, 0.14), _u(rng, 0.04, 0.08)))
     kinds = list(_KIND_WEIGHTS)
     if role in ("hidden", "top"):
-        kinds = ["box", "cylinder", "mug"] if role == "hidden" else ["box", "cylinder"]
+        kinds = ["box", "cylinder", "mug", "hull"] if role == "hidden" else ["box", "cylinder"]
     weights = np.array([_KIND_WEIGHTS[k] for k in kinds])
     kind = kinds[int(rng.choice(len(kinds), p=weights / weights.sum()))]
     short = role in ("hidden", "top")
@@ -106,6 +121,11 @@ def draw_shape(rng: np.random.Generator, role: str) -> Shape:
             handle_reach_m=_u(rng, 0.018, 0.025),
             handle_height_m=0.55 * h,
         )
+    if kind == "bowl":
+        r = _u(rng, 0.03, 0.5 * GRASP_WIDTH_M)
+        return BowlShape(radius_m=r, height_m=_u(rng, 0.035, 0.06), base_radius_m=0.6 * r)
+    if kind == "hull":
+        return _irregular(rng, height_m=_u(rng, 0.04, 0.07 if short else 0.12))
     return BottleShape(
         radius_m=_u(rng, 0.022, 0.032),
         height_m=_u(rng, 0.14, 0.22),
@@ -115,12 +135,39 @@ def draw_shape(rng: np.random.Generator, role: str) -> Shape:
     )
 
 
+def _irregular(rng: np.random.Generator, height_m: float) -> HullShape:
+    """A rock-like convex blob with a flat bottom: hull of points on a jittered half-ellipsoid.
+
+    Horizontal semi-axes stay within `GRASP_WIDTH_M`; vertices are rounded to 0.1 mm so the
+    scene file stays readable.
+    """
+    a, b = _u(rng, 0.018, 0.5 * GRASP_WIDTH_M), _u(rng, 0.018, 0.5 * GRASP_WIDTH_M)
+    angles = np.sort(rng.uniform(0.0, 2 * math.pi, 9))
+    base_r = rng.uniform(0.8, 1.0, 9)
+    base = np.column_stack([a * base_r * np.cos(angles), b * base_r * np.sin(angles), np.zeros(9)])
+    az, el = rng.uniform(0.0, 2 * math.pi, 12), rng.uniform(0.25, 1.0, 12) * 0.5 * math.pi
+    top_r = rng.uniform(0.8, 1.0, 12)
+    top = np.column_stack(
+        [
+            a * top_r * np.cos(el) * np.cos(az),
+            b * top_r * np.cos(el) * np.sin(az),
+            height_m * top_r * np.sin(el),
+        ]
+    )
+    points = np.round(np.vstack([base, top]), 4)
+    hull = points[ConvexHull(points).vertices]
+    return HullShape(tuple((float(x), float(y), float(z)) for x, y, z in hull))
+
+
 def footprint_local(shape: Shape) -> np.ndarray:
     """Convex footprint polygon (N, 2) [m] in the base frame, counter-clockwise."""
     if isinstance(shape, BoxShape):
         hx, hy = 0.5 * shape.size_m[0], 0.5 * shape.size_m[1]
         return np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-    if not isinstance(shape, (CylinderShape, MugShape, BottleShape)):
+    if isinstance(shape, HullShape):
+        xy = np.asarray(shape.vertices_m)[:, :2]
+        return xy[ConvexHull(xy).vertices]  # counter-clockwise in 2-D
+    if not isinstance(shape, (CylinderShape, MugShape, BottleShape, BowlShape)):
         raise TypeError(f"no footprint for shape kind {shape.kind!r}")
     radius = shape.radius_m / math.cos(math.pi / _CIRCLE_SIDES)  # circumscribes the circle
     angles = np.linspace(0.0, 2 * math.pi, _CIRCLE_SIDES, endpoint=False)

@@ -7,6 +7,7 @@ object such as a mug must be split: a ring of wall boxes, a bottom disc, handle 
 
 from __future__ import annotations
 
+import itertools
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,7 +16,15 @@ import numpy as np
 import trimesh
 
 from protocol.errors import ConfigError
-from services.sim.scene import BottleShape, BoxShape, CylinderShape, MugShape, Shape
+from services.sim.scene import (
+    BottleShape,
+    BowlShape,
+    BoxShape,
+    CylinderShape,
+    HullShape,
+    MugShape,
+    Shape,
+)
 
 _SECTIONS = 32  # facets around a circle in visual and collision meshes
 
@@ -132,11 +141,45 @@ def cylinder_parts(shape: CylinderShape) -> MeshParts:
     return MeshParts(visual=mesh, collision=(mesh,))
 
 
+def bowl_parts(shape: BowlShape, wall_pieces: int = 16) -> MeshParts:
+    """Bowl: revolved shell; collision is the foot disc and a ring of convex wall sectors.
+
+    Args:
+        shape: bowl sizes [m].
+        wall_pieces: number of convex sectors in the collision ring of the wall.
+    """
+    r, rb, h, w = shape.radius_m, shape.base_radius_m, shape.height_m, shape.wall_m
+
+    def outer(z: float) -> float:  # outer wall radius at height z
+        return rb + (r - rb) * z / h
+
+    visual = _revolve([(0.0, 0.0), (rb, 0.0), (r, h), (r - w, h), (outer(w) - w, w), (0.0, w)])
+    angles = np.linspace(0.0, 2 * np.pi, wall_pieces + 1)
+    wall = []
+    for a0, a1 in itertools.pairwise(angles):
+        ring = [(np.cos(a), np.sin(a)) for a in (a0, a1)]
+        points = [
+            (rad * c / np.cos(0.5 * (a1 - a0)), rad * s_ / np.cos(0.5 * (a1 - a0)), z)
+            for c, s_ in ring
+            for z, rad in ((w, outer(w)), (w, outer(w) - w), (h, r), (h, r - w))
+        ]
+        wall.append(trimesh.convex.convex_hull(np.asarray(points)))
+    return MeshParts(visual=visual, collision=(_cylinder(rb, 0.0, w, sections=24), *wall))
+
+
+def hull_parts(shape: HullShape) -> MeshParts:
+    """Irregular convex object: one convex piece, also its visual mesh."""
+    mesh = trimesh.convex.convex_hull(np.asarray(shape.vertices_m, float))
+    return MeshParts(visual=mesh, collision=(mesh,))
+
+
 BUILDERS: dict[str, Callable[..., MeshParts]] = {
     "box": box_parts,
     "cylinder": cylinder_parts,
     "mug": mug_parts,
     "bottle": bottle_parts,
+    "bowl": bowl_parts,
+    "hull": hull_parts,
 }
 
 

@@ -27,8 +27,10 @@ from protocol.errors import ConfigError
 from services.sim.shapes import (
     SHAPES,
     BottleShape,
+    BowlShape,
     BoxShape,
     CylinderShape,
+    HullShape,
     MugShape,
     Shape,
     fail,
@@ -45,8 +47,10 @@ __all__ = [
     "SHAPES",
     "BinSpec",
     "BottleShape",
+    "BowlShape",
     "BoxShape",
     "CylinderShape",
+    "HullShape",
     "MugShape",
     "ObjectSpec",
     "Pose",
@@ -166,7 +170,7 @@ class Provenance:
     """Where a generated scene comes from, and its reference figures (dataset scenes only).
 
     Attributes:
-        generator: generator version that made it from `Scene.seed` (``torc.generator/1``).
+        generator: generator version that made it from `Scene.seed` (e.g. ``torc.generator/2``).
         oracle_picks: the ORACLE's optimal pick count from the start state, the target's pick
             included (0 = not computed).
         oracle_episode_picks: picks the ORACLE took with the real pipeline when the scene was

@@ -46,7 +46,7 @@ def resolve_scene(name: str, scene_dir: Path) -> Path:
     if candidate.is_file():
         return candidate
     known = sorted(p.stem for p in scene_dir.glob("*.json"))
-    raise NotFound(f"no scene {name!r}", scene_dir=str(scene_dir), known=known[:20])
+    raise NotFound(f"no scene {name!r}", scene_dir=str(scene_dir), known=known)
 
 
 class SimService(Service):

@@ -2,7 +2,8 @@
 
 Every shape is a frozen dataclass with a unique `kind` (the JSON discriminator) and its sizes
 in [m] as fields. To add a shape: subclass `Shape`, list its parameters as fields (vectors in
-`_VECTOR_FIELDS`), register it in `SHAPES`, and give `meshes.BUILDERS` a mesh builder.
+`_VECTOR_FIELDS`, or override `from_dict`/`to_dict` as `HullShape` does), register it in
+`SHAPES`, and give `meshes.BUILDERS` a mesh builder.
 """
 
 from __future__ import annotations
@@ -160,7 +161,73 @@ class BottleShape(Shape):
         return (2 * self.radius_m, 2 * self.radius_m, self.height_m)
 
 
+@dataclass(frozen=True)
+class BowlShape(Shape):
+    """Open bowl: a flat round foot and a conical wall flaring up to the rim; sizes in [m]."""
+
+    kind: ClassVar[str] = "bowl"
+    radius_m: float  # outer radius at the rim
+    height_m: float
+    base_radius_m: float  # outer radius of the flat bottom
+    wall_m: float = 0.005  # wall and bottom thickness
+
+    def check(self, where: str) -> None:
+        if self.base_radius_m >= self.radius_m:
+            raise fail(f"{where}.base_radius_m", f"must be < radius_m={self.radius_m}")
+        if self.wall_m >= min(self.base_radius_m, self.height_m):
+            raise fail(f"{where}.wall_m", "must be below base_radius_m and height_m")
+
+    def bounding_box_m(self) -> tuple[float, float, float]:
+        return (2 * self.radius_m, 2 * self.radius_m, self.height_m)
+
+
+MIN_HULL_VERTICES = 4
+
+
+@dataclass(frozen=True)
+class HullShape(Shape):
+    """Irregular convex object: the convex hull of `vertices_m` [m] in its base frame.
+
+    The lowest vertices lie at z = 0 (the base frame is on the bottom face); the scene file
+    lists every vertex, so the mesh is in the file itself.
+    """
+
+    kind: ClassVar[str] = "hull"
+    vertices_m: tuple[tuple[float, float, float], ...]
+
+    @classmethod
+    def from_dict(cls, raw: dict[str, Any], where: str) -> HullShape:
+        value = raw.get("vertices_m")
+        if not isinstance(value, list) or len(value) < MIN_HULL_VERTICES:
+            raise fail(
+                f"{where}.vertices_m", f"must be a list of >= {MIN_HULL_VERTICES} [x, y, z] points"
+            )
+        points = {f"{i}": v for i, v in enumerate(value)}
+        vertices = tuple(
+            read_vector(points, f"{i}", f"{where}.vertices_m", 3) for i in range(len(value))
+        )
+        shape = cls(vertices)  # type: ignore[arg-type]
+        shape.check(where)
+        return shape
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "vertices_m": [list(v) for v in self.vertices_m]}
+
+    def check(self, where: str) -> None:
+        lowest = min(v[2] for v in self.vertices_m)
+        if abs(lowest) > 1e-6:
+            raise fail(f"{where}.vertices_m", f"the lowest vertex must be at z = 0, got {lowest}")
+        extent = self.bounding_box_m()
+        if min(extent) <= 1e-4:
+            raise fail(f"{where}.vertices_m", f"the hull is flat, extents {extent}")
+
+    def bounding_box_m(self) -> tuple[float, float, float]:
+        lo = [min(v[i] for v in self.vertices_m) for i in range(3)]
+        hi = [max(v[i] for v in self.vertices_m) for i in range(3)]
+        return (hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
+
+
 _VECTOR_FIELDS: dict[str, dict[str, int]] = {"box": {"size_m": 3}}
 SHAPES: dict[str, type[Shape]] = {
-    s.kind: s for s in (BoxShape, CylinderShape, MugShape, BottleShape)
+    s.kind: s for s in (BoxShape, CylinderShape, MugShape, BottleShape, BowlShape, HullShape)
 }

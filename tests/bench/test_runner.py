@@ -15,6 +15,7 @@ from protocol.errors import ConfigError
 from services.bench.records import load_records
 from services.bench.runner import BenchPlan, _check_resume, episode_seed, find_scenes
 from services.launch.cli import main
+from services.sim.generator import GENERATOR_VERSION
 from services.sim.service import SCENE_DIR
 
 REPO = Path(__file__).resolve().parents[2]
@@ -88,7 +89,7 @@ def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
     for r in records:
         assert r.oracle_picks is not None and r.oracle_picks >= 2
         assert r.success or r.reason != "target_picked"
-        assert r.versions["torc"] and r.versions["generator"] == "torc.generator/1"
+        assert r.versions["torc"] and r.versions["generator"] == GENERATOR_VERSION
     assert "oracle (reference bound)" in (out / "report.html").read_text()
     assert json.loads((out / "bench.json").read_text()) == {"seed": 0, "max_picks": 6}
 

@@ -11,7 +11,15 @@ import trimesh
 
 from protocol.errors import ConfigError
 from services.sim.meshes import shape_parts
-from services.sim.scene import BottleShape, MugShape, Scene, load_scene, save_scene
+from services.sim.scene import (
+    BottleShape,
+    BowlShape,
+    HullShape,
+    MugShape,
+    Scene,
+    load_scene,
+    save_scene,
+)
 
 DEMO = Path(__file__).resolve().parents[2] / "data" / "scenes" / "demo.json"
 
@@ -43,7 +51,7 @@ def test_dataset_scene_with_provenance_round_trips(tmp_path: Path) -> None:
     assert load_scene(tmp_path / "copy.json") == scene
     raw = json.loads(path.read_text())
     raw["provenance"]["oracle_picks"] = -1
-    with pytest.raises(ConfigError, match="provenance.oracle_picks"):
+    with pytest.raises(ConfigError, match=r"provenance\.oracle_picks"):
         Scene.from_dict(raw)
 
 
@@ -88,7 +96,12 @@ def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
         load_scene(tmp_path / "nope.json")
 
 
-@pytest.mark.parametrize("shape", [MugShape(0.04, 0.09), BottleShape(0.03, 0.2)])
+HULL = HullShape(((0.0, 0.0, 0.0), (0.04, 0.0, 0.0), (0.0, 0.03, 0.0), (0.01, 0.01, 0.05)))
+
+
+@pytest.mark.parametrize(
+    "shape", [MugShape(0.04, 0.09), BottleShape(0.03, 0.2), BowlShape(0.035, 0.05, 0.02), HULL]
+)
 def test_mesh_shapes_are_watertight_with_convex_pieces(shape) -> None:
     """Visual meshes are closed; collision pieces are convex and cover the visual bounds."""
     parts = shape_parts(shape)
@@ -99,3 +112,14 @@ def test_mesh_shapes_are_watertight_with_convex_pieces(shape) -> None:
     assert parts.visual.bounds[0][2] == pytest.approx(0.0)  # base frame at the bottom
     if isinstance(shape, MugShape):
         assert len(parts.collision) >= 8  # a concave cup needs a ring of wall pieces
+
+
+def test_hull_vertices_are_validated_and_round_trip() -> None:
+    """A hull keeps its vertices through JSON; too few points or a floating bottom is named."""
+    raw = HULL.to_dict()
+    assert HullShape.from_dict(json.loads(json.dumps(raw)), "s") == HULL
+    with pytest.raises(ConfigError, match=r"s\.vertices_m"):
+        HullShape.from_dict({"kind": "hull", "vertices_m": raw["vertices_m"][:3]}, "s")
+    lifted = [[x, y, z + 0.01] for x, y, z in raw["vertices_m"]]
+    with pytest.raises(ConfigError, match="z = 0"):
+        HullShape.from_dict({"kind": "hull", "vertices_m": lifted}, "s")
