@@ -154,9 +154,12 @@ class OraclePolicy(PolicyService):
         return self._search
 
     def choose(self, request: m.SelectRequest) -> tuple[int, str]:
-        with self._lock:
-            search = self._scene_search(request.episode_id)
-            state = self._sim(K.SIM_STATE, m.SimStateRequest(), m.SimState)
+        with self._lock:  # one search at a time: it owns a renderer and a scratch world
+            return self._choose(request)
+
+    def _choose(self, request: m.SelectRequest) -> tuple[int, str]:
+        search = self._scene_search(request.episode_id)
+        state = self._sim(K.SIM_STATE, m.SimStateRequest(), m.SimState)
         gone = set(state.in_bin_ids) | set(state.dropped_ids)
         poses = {
             oid: Pose(p, state.object_quats_wxyz[oid]).matrix()
