@@ -263,6 +263,8 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
                 return False
 
             pool.run(todo, on_done, stop)
+        ran = progress.ran
+        log(f"[bench] this run: {ran} episodes in {_hms(time.monotonic() - t0)} wall")
     records = load_records(plan.jsonl)
     if not records:
         raise ConfigError("no episodes recorded; nothing to report")

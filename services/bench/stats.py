@@ -29,6 +29,7 @@ COLUMNS = (
     "compute s/step mean",
     "drop rate [95% CI]",
     "drops/episode",
+    "wall s/episode (mean)",
 )
 ORACLE_NOTE = (
     "ORACLE plans with privileged simulator state and is an upper reference bound, not a method."
@@ -185,6 +186,7 @@ def summary_rows(summaries: Sequence[PolicySummary]) -> list[list[str]]:
             _opt(s.compute_per_step_s_mean, ".3g"),
             _rate(s.drop_rate, s.drop_ci95),
             f"{s.drops_mean:.2f}",
+            f"{s.episode_s_mean:.1f}",
         ]
         for s in summaries
     ]
