@@ -146,6 +146,7 @@ class DatasetBuilder:
         seeds = sorted(self.kept)
         for seed in seeds[self.plan.count :]:  # cells still busy when the count was reached
             (self.plan.out_dir / f"{self.kept[seed].name}.json").unlink(missing_ok=True)
+            self._note(seed, False, f"passed, but {self.plan.count} lower seeds passed too")
         return [self.plan.out_dir / f"{self.kept[s].name}.json" for s in seeds[: self.plan.count]]
 
 

@@ -52,8 +52,9 @@ def test_keeps_only_oracle_successes_in_two_or_more_picks(tmp_path: Path):
     assert kept.provenance == Provenance(GENERATOR_VERSION, 3, 3)
     log = [json.loads(line) for line in (tmp_path / "dataset_log.jsonl").read_text().splitlines()]
     assert [(d["seed"], d["kept"]) for d in log] == [
-        (0, False), (1, False), (3, True), (2, True), (4, True), (4, False)
+        (0, False), (1, False), (3, True), (2, True), (4, True), (4, False), (4, False)
     ]  # fmt: skip
+    assert "lower seeds passed" in log[-1]["reason"]
 
 
 @pytest.mark.skipif(not DATASET, reason="no committed dataset")
