@@ -205,6 +205,7 @@ def write_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     oracle = [s.is_oracle for s in summaries]
     reasons = list(dict.fromkeys(k for s in summaries for k in s.reasons))
+    services = sorted({k for s in summaries for k in s.service_per_step_s})
     esc = html.escape
     parts = [
         f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{esc(title)}</title>",
@@ -219,6 +220,17 @@ def write_report(
             [[policy_label(s)] + [str(s.reasons.get(k, 0)) for k in reasons] for s in summaries],
             oracle,
         ),
+        "<h2>Time per step and service [s]</h2>",
+        _html_table(
+            ["policy", *services],
+            [
+                [policy_label(s)] + [f"{s.service_per_step_s.get(k, 0.0):.2f}" for k in services]
+                for s in summaries
+            ],
+            oracle,
+        ),
+        "<p>Mean wall time per step; sim renders and plays the motion back (execution), "
+        "the others are computation.</p>",
         "<h2>Figures</h2>",
     ]
     for plot, caption in PLOTS:

@@ -61,6 +61,8 @@ class PolicySummary:
         drops_mean: mean non-target drops per episode.
         episode_s_mean: mean wall time per episode [s].
         reasons: episodes per end reason.
+        service_per_step_s: service -> mean wall time per recorded step [s] (a service
+            not called in a step counts 0 there).
     """
 
     policy: str
@@ -80,6 +82,7 @@ class PolicySummary:
     drops_mean: float
     episode_s_mean: float
     reasons: dict[str, int]
+    service_per_step_s: dict[str, float]
 
     @property
     def is_oracle(self) -> bool:
@@ -143,7 +146,14 @@ def _summarize_one(policy: str, episodes: list[EpisodeRecord]) -> PolicySummary:
         drops_mean=float(np.mean([r.drops for r in episodes])),
         episode_s_mean=float(np.mean([r.episode_s for r in episodes])),
         reasons=dict(Counter(r.reason for r in episodes)),
+        service_per_step_s=_per_step(episodes),
     )
+
+
+def _per_step(episodes: list[EpisodeRecord]) -> dict[str, float]:
+    steps = [s for r in episodes for s in r.steps]
+    names = sorted({k for s in steps for k in s.service_s})
+    return {k: float(np.mean([s.service_s.get(k, 0.0) for s in steps])) for k in names}
 
 
 def summarize(records: Sequence[EpisodeRecord]) -> list[PolicySummary]:

@@ -101,6 +101,7 @@ def test_summary_statistics_of_one_policy() -> None:
     assert s.drops_mean == pytest.approx(0.6)
     assert s.episode_s_mean == pytest.approx(20.0)
     assert s.reasons == {"target_picked": 4, "no_graspable_object": 1}
+    assert s.service_per_step_s == pytest.approx({"motion": 0.5, "policy": 1.0, "sim": 10.0})
 
 
 def test_policy_without_success_has_no_pick_statistics() -> None:
@@ -141,6 +142,7 @@ def test_write_report_writes_page_and_plots(tmp_path: Path) -> None:
     assert "oracle (reference bound)" in text and "privileged simulator state" in text
     assert "&lt;b&gt;" in text and "<b>" not in text
     assert "run &lt;1&gt;" in text and "seed &amp; co" in text
+    assert "Time per step and service" in text and "<th>sim</th>" in text
     assert text.index("<td>random</td>") < text.index("<td>oracle (reference bound)</td>")
 
 
