@@ -39,10 +39,13 @@ from protocol.messages.scene import (
     SimStateRequest,
 )
 from protocol.messages.sensing import CameraInfo, Observation, ObserveRequest
+from protocol.messages.volume import Boundary, BoundarySide, OcclusionVolume
 
 __all__ = [
     "BinSpec",
     "BlockedBy",
+    "Boundary",
+    "BoundarySide",
     "CameraInfo",
     "Candidate",
     "EpisodeInfo",
@@ -64,6 +67,7 @@ __all__ = [
     "ObjectSegment",
     "Observation",
     "ObserveRequest",
+    "OcclusionVolume",
     "PerceiveRequest",
     "PickPlan",
     "PickRequest",

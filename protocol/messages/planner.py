@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import field
 from typing import Literal
 
 from protocol.codec import message, struct
+from protocol.messages.volume import Boundary
 
 Outcome = Literal["picked", "picked_target", "grasp_missed", "dropped", "failed"]
 EndReason = Literal[
@@ -45,7 +47,7 @@ class BlockedBy:
     weight: float
 
 
-@message("torc.SelectRequest")
+@message("torc.SelectRequest", version=2)
 class SelectRequest:
     """Ask a selection policy which object to remove next.
 
@@ -56,9 +58,11 @@ class SelectRequest:
         target_description: the target's natural-language description.
         target_visible: whether perception sees the target.
         candidates: objects with at least one valid grasp (never empty).
-        visible_ids: every visible object.
-        blocked_by: the grasp-blocked-by relations.
+        visible_ids: every visible object still on the table (objects in the bin left out).
+        blocked_by: the grasp-blocked-by relations, for objects with no valid grasp only.
         seed: seed for any randomness in the choice.
+        boundaries: perception's mask boundaries between the objects of `visible_ids`.
+        occlusion_m3: object id -> volume of its occlusion region [m³], for `visible_ids`.
     """
 
     episode_id: str
@@ -70,6 +74,8 @@ class SelectRequest:
     visible_ids: list[int]
     blocked_by: list[BlockedBy]
     seed: int
+    boundaries: list[Boundary] = field(default_factory=list)
+    occlusion_m3: dict[int, float] = field(default_factory=dict)
 
 
 @message("torc.SelectReply")

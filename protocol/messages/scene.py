@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import field
+
 import numpy as np
 
 from protocol.codec import array, message, struct
 from protocol.messages.sensing import Observation
+from protocol.messages.volume import Boundary, OcclusionVolume
 
 
 @struct
@@ -85,20 +88,23 @@ class ObjectSegment:
     centroid_world: tuple[float, float, float]
 
 
-@message("torc.PerceiveRequest")
+@message("torc.PerceiveRequest", version=2)
 class PerceiveRequest:
-    """Segment and back-project one observation.
+    """Segment and back-project one observation and fuse it into the episode's volume.
 
     Attributes:
         observation: the frame to process.
         target_id: the target's instance id, to report whether it is visible.
+        episode_id: frames with the same id are fused into one occlusion volume; a new id
+            starts a fresh one ("" = no fusion, the volume of this frame alone).
     """
 
     observation: Observation
     target_id: int
+    episode_id: str = ""
 
 
-@message("torc.SceneState")
+@message("torc.SceneState", version=2)
 class SceneState:
     """Perception's output: every visible object as a point cloud, plus the label image.
 
@@ -109,6 +115,8 @@ class SceneState:
         target_id: the target's id.
         target_visible: whether the target has enough pixels to be called visible.
         camera_position_world: camera optical centre [m].
+        occlusion: the episode's fused occlusion volume (None: perception kept none).
+        boundaries: every pair of objects whose dilated masks touch, sorted by (a, b).
     """
 
     stamp_s: float
@@ -117,6 +125,8 @@ class SceneState:
     target_id: int
     target_visible: bool
     camera_position_world: tuple[float, float, float]
+    occlusion: OcclusionVolume | None = None
+    boundaries: list[Boundary] = field(default_factory=list)
 
     def object(self, object_id: int) -> ObjectSegment | None:
         """The segment with `object_id`, or None when it is not visible."""

@@ -39,6 +39,29 @@ def segment(oid: int = 1) -> m.ObjectSegment:
     )
 
 
+def occlusion_volume() -> m.OcclusionVolume:
+    states = np.zeros((4, 3, 2), np.uint8)
+    states[1] = 3  # occluded
+    states[2, 1] = 2  # occupied
+    set_index = np.zeros(states.shape, np.int64)
+    set_index[1, 2] = 1
+    return m.OcclusionVolume.from_dense((0.1, -0.2, 0.0), 0.01, states, set_index, [[1], [1, 2]])
+
+
+def boundary() -> m.Boundary:
+    def side(oid: int, n: int, depth: float) -> m.BoundarySide:
+        return m.BoundarySide(
+            object_id=oid,
+            pixel_count=n,
+            mean_depth_m=depth,
+            normal_z=np.linspace(0, 1, n, dtype=np.float32),
+            gap_m=np.full(n, 0.01, np.float32),
+            dz_m=np.full(n, -0.02, np.float32),
+        )
+
+    return m.Boundary(a=side(1, 3, 1.2), b=side(2, 4, 1.3))
+
+
 def scene_state() -> m.SceneState:
     return m.SceneState(
         stamp_s=1.0,
@@ -47,6 +70,8 @@ def scene_state() -> m.SceneState:
         target_id=2,
         target_visible=True,
         camera_position_world=(0.0, 0.0, 1.0),
+        occlusion=occlusion_volume(),
+        boundaries=[boundary()],
     )
 
 
@@ -121,7 +146,7 @@ def all_messages() -> list[object]:
             dropped_ids=[],
             sim_time_s=3.0,
         ),
-        m.PerceiveRequest(observation=observation(), target_id=2),
+        m.PerceiveRequest(observation=observation(), target_id=2, episode_id="e"),
         scene_state(),
         m.GraspRequest(scene=scene_state(), table_z_m=0.0, seed=1),
         m.GraspPlan(
@@ -178,6 +203,8 @@ def all_messages() -> list[object]:
             visible_ids=[1],
             blocked_by=[m.BlockedBy(blocked=2, blocker=1, weight=1.0)],
             seed=0,
+            boundaries=[boundary()],
+            occlusion_m3={1: 2e-5},
         ),
         m.SelectReply(object_id=1, policy="random", rationale="uniform"),
         m.SetPolicyRequest(policy="random"),
