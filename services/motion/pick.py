@@ -25,6 +25,7 @@ from protocol.errors import InvalidRequest, PlanningFailed
 from services.motion.cartesian import CartesianPlanner
 from services.motion.deposit import DepositLimits, plan_deposit, retreat_m
 from services.motion.global_planner import GlobalPlanner
+from services.motion.occluded import OccludedSpace
 from services.motion.pick_config import PickConfig
 from services.motion.scene import (
     Grasp,
@@ -123,14 +124,18 @@ class PickPlanner:
         timed = time_parameterize(q_rad, self.robot.velocity_limit_rad_s, timing)
         return Segment(name, timed.times_s, timed.q_rad, gripper, time.perf_counter() - t0)
 
-    def _scene(self, points_by_id, object_id, bin_description, table_z) -> PickScene:
+    def _scene(self, points_by_id, object_id, bin_description, table_z, occluded=None) -> PickScene:
+        cfg = self.config
         return PickScene.build(
             points_by_id,
             object_id,
             bin_from_description(bin_description),
-            bin_spacing_m=self.config.bin_point_spacing_m,
-            contact_m=self.config.contact_m,
+            bin_spacing_m=cfg.bin_point_spacing_m,
+            contact_m=cfg.contact_m,
             table_z_m=table_z,
+            occluded=occluded if cfg.avoid_occluded else None,
+            hull_reach_m=cfg.hull_reach_m,
+            hull_clear_m=cfg.hull_clear_m,
         )
 
     def plan_to(
@@ -189,6 +194,7 @@ class PickPlanner:
         points_by_id: dict[int, np.ndarray],
         table_z: float,
         bin: tuple,
+        occluded: OccludedSpace | None = None,
     ) -> PickPlan:
         """Plan the four pick motions with the first grasp that allows all of them.
 
@@ -201,6 +207,8 @@ class PickPlanner:
             table_z: table top height [m].
             bin: (centre of the inner floor (3,) [m], inner size (2,) or (3,) [m],
                 wall height [m]).
+            occluded: the occluded voxels of this pick (`OccludedSpace.of`); None plans
+                against the seen surfaces only.
 
         Raises:
             NotFound: `object_id` has no points.
@@ -210,7 +218,7 @@ class PickPlanner:
         t_start = time.perf_counter()
         if not grasps:
             raise InvalidRequest("no grasps to try", object_id=object_id)
-        scene = self._scene(points_by_id, object_id, bin, table_z)
+        scene = self._scene(points_by_id, object_id, bin, table_z, occluded)
         if scene.bin_box is None:
             raise InvalidRequest("a pick needs the deposit bin", object_id=object_id)
         failures: list[str] = []
@@ -289,9 +297,11 @@ class PickPlanner:
         lift_seg = self._timed("extraction", lift, "none", t0)
 
         t0 = time.perf_counter()
+        # From here the object travels rebuilt: the hull of its points and own region.
+        attached = attach(scene.target_hull_m, T_world_hand, cfg.attached_voxel_m)
         carry = replace(
             free,
-            tree=scene.others_tree,
+            tree=scene.carry_tree,
             finger_m=closed_m,
             attached_hand_m=attached,
             attached_radius_m=cfg.attached_radius_m,

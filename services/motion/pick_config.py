@@ -45,6 +45,11 @@ class PickConfig:
         retreat_clearance_m: finger tips above the released object's top after the
             retreat [m].
         bin_point_spacing_m: sampling of the bin surfaces as obstacle points [m].
+        avoid_occluded: occluded voxels are obstacles of the approach and the deposition.
+        hull_reach_m: own-region voxels this close to the object's points [m] join the
+            convex hull it is carried as.
+        hull_clear_m: occluded voxels this close to that hull [m] are not obstacles of the
+            deposition.
         contact_m: neighbour points this close to the target [m] and not above its top
             count as side contact and are ignored during the lift (which separates them).
         planner: OMPL settings (its time limit is overridden per query).
@@ -77,6 +82,14 @@ class PickConfig:
     retreat_clearance_m: float = 0.02  # fingers clear of a released object that settles
     bin_point_spacing_m: float = 0.01  # below 2 x the thinnest capsule radius (1.5 cm)
     contact_m: float = 0.01  # touching neighbours in clutter, at cloud resolution
+    # Paper (motion planning): approach and deposition avoid the occlusion volume too.
+    avoid_occluded: bool = True
+    # The grasped object's own region joins its hull only this close to its seen points: the
+    # paper gives no bound; 5 cm is about half the depth of the scenes' objects (torc's choice).
+    hull_reach_m: float = 0.05
+    # Occluded voxels this close to the rebuilt object are cleared for the deposition (paper:
+    # "collision volume neighboring the reconstructed object is removed"); two voxels.
+    hull_clear_m: float = 0.02
     planner: GlobalPlannerConfig = field(default_factory=GlobalPlannerConfig)
     cartesian: CartesianConfig = field(default_factory=CartesianConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
@@ -104,7 +117,13 @@ class PickConfig:
                 lift_height_m=self.lift_height_m,
                 max_lift_height_m=self.max_lift_height_m,
             )
-        for name in ("lift_clearance_m", "retreat_clearance_m", "fill_margin_m"):
+        for name in (
+            "lift_clearance_m",
+            "retreat_clearance_m",
+            "fill_margin_m",
+            "hull_reach_m",
+            "hull_clear_m",
+        ):
             if getattr(self, name) < 0.0:
                 raise ConfigError(f"{name} must be >= 0", field=name, value=getattr(self, name))
         if self.fill_step_m <= 0.0 or self.place_grid_n < 2 or self.max_place_tries < 1:

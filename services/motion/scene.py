@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from protocol.errors import InvalidRequest, NotFound
+from services.motion.occluded import OccludedSpace, clear_near, reconstruct
 
 # A candidate grasp: T_world_hand (4, 4), q_grasp (7,) [rad], q_pregrasp (7,) [rad] or None,
 # gripper opening [m].
@@ -92,6 +93,10 @@ class PickScene:
         bin_box: the deposit bin.
         bin_contents_m: the non-target object points over the bin's inner floor [m],
             (K, 3): what a deposit must be released above.
+        carry_tree: `others_tree` plus the occluded voxels outside the target's region,
+            less those next to the rebuilt target (deposition).
+        target_hull_m: the target rebuilt as the convex hull of its points and its nearby
+            occlusion region, as hull surface points [m] (what the deposition carries).
     """
 
     target_m: np.ndarray
@@ -100,6 +105,8 @@ class PickScene:
     lift_tree: cKDTree | None
     bin_box: BinBox | None
     bin_contents_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    carry_tree: cKDTree | None = None
+    target_hull_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @classmethod
     def build(
@@ -112,13 +119,22 @@ class PickScene:
         contact_m: float,
         table_z_m: float | None = None,
         column_step_m: float = 0.01,
+        occluded: OccludedSpace | None = None,
+        hull_reach_m: float = 0.05,
+        hull_clear_m: float = 0.02,
     ) -> PickScene:
         """Validate the clouds and build the trees; `object_id` None means no target.
 
         With `table_z_m`, each cloud is extended into columns down to the table, and over
         the bin's inner floor down to that floor: one camera sees only an object's top and
         front, and what lies below a seen surface is that object (or what it rests on).
+
+        With `occluded`, the voxels outside the target's region are obstacles of the
+        approach (`all_tree`) and of the deposition (`carry_tree`, cleared within
+        `hull_clear_m` [m] of the rebuilt target); the target is rebuilt from its points and
+        its own region within `hull_reach_m` [m] (`occluded.reconstruct`).
         """
+        space = occluded or OccludedSpace.none()
         clouds = checked_clouds(points_by_id)
         if table_z_m is not None:
             clouds = {k: _extrude(c, table_z_m, bin_box, column_step_m) for k, c in clouds.items()}
@@ -130,16 +146,21 @@ class PickScene:
         if object_id is None:
             tree = _tree([*clouds.values(), *extra])
             contents = _over_bin(list(clouds.values()), bin_box)
-            return cls(np.zeros((0, 3)), tree, tree, tree, bin_box, contents)
+            return cls(np.zeros((0, 3)), tree, tree, tree, bin_box, contents, tree)
         target = clouds[object_id]
         others = [c for k, c in clouds.items() if k != object_id]
+        hull = target
+        if len(space.obstacles_m) or len(space.own_m):
+            hull = reconstruct(target, space.own_m, hull_reach_m, column_step_m)
         return cls(
             target,
-            _tree([*others, target, *extra]),
+            _tree([*others, target, *extra, space.obstacles_m]),
             _tree([*others, *extra]),
             _tree([*_apart_from(others, target, contact_m), *extra]),
             bin_box,
             _over_bin(others, bin_box),
+            _tree([*others, *extra, clear_near(space.obstacles_m, hull, hull_clear_m)]),
+            hull,
         )
 
 

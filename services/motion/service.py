@@ -9,6 +9,7 @@ import numpy as np
 from protocol import keys as K
 from protocol import messages as m
 from services.common.service import Endpoint, Service
+from services.motion.occluded import OccludedSpace
 from services.motion.pick import PickConfig, PickPlanner, Segment
 from services.motion.scene import Grasp
 from services.robot import load_robot
@@ -59,6 +60,7 @@ class MotionService(Service):
             _points(request.scene),
             request.table_z_m,
             _bin(request.bin),
+            OccludedSpace.of(request.scene.occlusion, request.object_id),
         )
         return m.PickPlan(
             object_id=plan.object_id,
