@@ -26,6 +26,7 @@ from services.planner.episode import (
     with_times,
 )
 from services.planner.overlay import annotate, png_bytes
+from services.planner.select_request import select_request
 
 
 class Client(Protocol):
@@ -153,7 +154,9 @@ class Executive:
                 times,
                 K.PERCEPTION,
                 keys.endpoint(K.PERCEPTION, K.PERCEIVE),
-                m.PerceiveRequest(observation=obs, target_id=info.target_id),
+                m.PerceiveRequest(
+                    observation=obs, target_id=info.target_id, episode_id=st.request.episode_id
+                ),
                 m.SceneState,
                 to.perceive_s,
             )
@@ -238,21 +241,7 @@ class Executive:
         ]
         if not candidates:
             raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
-        request = m.SelectRequest(
-            episode_id=st.request.episode_id,
-            step=len(st.steps),
-            target_id=info.target_id,
-            target_description=info.target_description,
-            target_visible=scene.target_visible,
-            candidates=candidates,
-            visible_ids=[o.object_id for o in scene.objects],
-            blocked_by=[
-                m.BlockedBy(blocked=g.object_id, blocker=b, weight=w)
-                for g in plan.objects
-                for b, w in sorted(g.blocked_by.items())
-            ],
-            seed=st.request.seed,
-        )
+        request = select_request(st, scene, plan, candidates)
         try:
             reply = self._call(
                 times,
