@@ -78,7 +78,28 @@ class SelectRequest:
     occlusion_m3: dict[int, float] = field(default_factory=dict)
 
 
-@message("torc.SelectReply")
+EdgeKind = Literal["below", "behind", "blocked_by", "hidden_target"]
+
+
+@struct
+class GraphEdge:
+    """A dependency-graph edge: `source` cannot be picked before `target` is.
+
+    Attributes:
+        kind: the relation it comes from; "hidden_target" edges leave the hidden target's
+            node (which carries the target's id) towards an object that may hide it.
+        source: the dependent object (v1).
+        target: the object to remove first (v2).
+        weight: the edge weight as the policy used it.
+    """
+
+    kind: EdgeKind
+    source: int
+    target: int
+    weight: float
+
+
+@message("torc.SelectReply", version=2)
 class SelectReply:
     """A policy's choice.
 
@@ -86,11 +107,15 @@ class SelectReply:
         object_id: the chosen object; must be one of the request's candidates.
         policy: name of the policy that chose.
         rationale: why (free text, for logs).
+        graph: the dependency graph the choice was made on (empty for policies without one).
+        path: the path from the target to the chosen object that decided it (may be empty).
     """
 
     object_id: int
     policy: str
     rationale: str
+    graph: list[GraphEdge] = field(default_factory=list)
+    path: list[int] = field(default_factory=list)
 
 
 @message("torc.SetPolicyRequest")

@@ -207,6 +207,13 @@ def all_messages() -> list[object]:
             occlusion_m3={1: 2e-5},
         ),
         m.SelectReply(object_id=1, policy="random", rationale="uniform"),
+        m.SelectReply(
+            object_id=1,
+            policy="dg_select",
+            rationale="sink 1",
+            graph=[m.GraphEdge(kind="hidden_target", source=2, target=1, weight=1.0)],
+            path=[2, 1],
+        ),
         m.SetPolicyRequest(policy="random"),
         m.SetPolicyReply(policy="random", previous="oracle"),
         m.EpisodeRequest(scene="demo", policy="random", seed=0, max_picks=10, episode_id="e"),
