@@ -290,8 +290,8 @@ def _reference_picks(scene: Scene) -> int | None:
 def add_bench_args(parser: argparse.ArgumentParser) -> None:
     """Flags of `torc bench`."""
     parser.add_argument(
-        "--policies", default="random,oracle",
-        help="comma-separated selection policies (default random,oracle)",
+        "--policies", default="random,dg_select,oracle",
+        help="comma-separated selection policies (default random,dg_select,oracle)",
     )  # fmt: skip
     parser.add_argument("--trials", type=int, default=10, help="trials per scene (default 10)")
     parser.add_argument("--limit", type=int, default=None, help="only the first N scenes")

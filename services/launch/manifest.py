@@ -111,13 +111,14 @@ class Manifest:
 
 DEFAULT_MANIFEST = Manifest(
     name="one_machine",
-    description="every service on one machine; RANDOM and the ORACLE reference bound",
+    description="every service on one machine; RANDOM, DG-SELECT and the ORACLE reference bound",
     services=(
         ServiceSpec("sim", "services.sim"),
         ServiceSpec("perception", "services.perception"),
         ServiceSpec("grasp", "services.grasp"),
         ServiceSpec("motion", "services.motion"),
         ServiceSpec("policy/random", "services.planner.policies.random"),
+        ServiceSpec("policy/dg_select", "services.planner.policies.dg_select"),
         ServiceSpec("policy/oracle", "services.planner.policies.oracle"),
         ServiceSpec("vlm_gateway", "services.vlm_gateway"),
         ServiceSpec("planner", "services.planner"),

@@ -25,6 +25,7 @@ from services.planner.episode import (
     why,
     with_times,
 )
+from services.planner.graph_overlay import draw_graph
 from services.planner.overlay import annotate, png_bytes
 from services.planner.select_request import select_request
 
@@ -176,7 +177,8 @@ class Executive:
         excluded: set[int] = set()
         failures: list[str] = []
         for _ in range(self.config.max_choices_per_step):
-            choice, rationale = self._choose(st, scene, plan, excluded, policy, times)
+            reply = self._choose(st, scene, plan, excluded, policy, times)
+            choice, rationale = reply.object_id, reply.rationale
             grasps = plan.for_object(choice).grasps
             try:
                 pick = self._call(
@@ -202,7 +204,7 @@ class Executive:
                 raise StepFailed(f"step {step}: motion planning failed: {exc}") from exc
         else:
             raise StepFailed(f"step {step}: no chosen object could be planned: {failures}")
-        snapshot = self._snapshot(obs, scene, info, choice, step, policy)
+        snapshot = self._snapshot(obs, scene, info, reply, step, policy)
         result = self._execute(times, pick.segments, choice, step)
         record = self._record(
             st,
@@ -221,11 +223,13 @@ class Executive:
         record = with_times(record, times, time.perf_counter() - t0)
         return record, snapshot
 
-    def _choose(self, st, scene, plan, excluded, policy, times) -> tuple[int, str]:
+    def _choose(self, st, scene, plan, excluded, policy, times) -> m.SelectReply:
         info = st.info
         target = plan.for_object(info.target_id)
         if target is not None and target.grasps and info.target_id not in excluded:
-            return info.target_id, "the target has a valid grasp"
+            return m.SelectReply(
+                object_id=info.target_id, policy="target", rationale="the target has a valid grasp"
+            )
         removed = excluded | st.removed  # objects already in the bin stay there
         graspable = [g for g in plan.objects if g.grasps and g.object_id not in removed]
         candidates = [
@@ -253,7 +257,7 @@ class Executive:
             )
         except TorcError as exc:
             raise StepFailed(f"policy {policy!r} did not choose: {exc}") from exc
-        return reply.object_id, reply.rationale
+        return reply
 
     def _execute(self, times, segments, object_id: int, step: int) -> m.ExecutionResult:
         try:
@@ -325,8 +329,12 @@ class Executive:
             step_s=time.perf_counter() - t0,
         )
 
-    def _snapshot(self, obs, scene, info, choice: int, step: int, policy: str) -> bytes:
+    def _snapshot(self, obs, scene, info, reply: m.SelectReply, step: int, policy: str) -> bytes:
         if not self.config.snapshots:
             return b""
+        choice = reply.object_id
         title = f"step {step}  policy {policy}  pick {choice} ({info.object_names.get(choice)})"
-        return png_bytes(annotate(obs.rgb, scene.labels, info.target_id, choice, title))
+        picture = annotate(obs.rgb, scene.labels, info.target_id, choice, title)
+        if reply.graph:
+            picture = draw_graph(picture, scene.labels, reply.graph, info.target_id, reply.path)
+        return png_bytes(picture)

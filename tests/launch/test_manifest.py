@@ -35,6 +35,7 @@ def test_default_manifest_start_order():
         "grasp",
         "motion",
         "policy/random",
+        "policy/dg_select",
         "policy/oracle",
         "vlm_gateway",
         "planner",

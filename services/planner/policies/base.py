@@ -2,10 +2,29 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import InvalidRequest, TorcError
 from services.common.service import Endpoint, Service
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A policy's answer with what it was decided on.
+
+    Attributes:
+        object_id: the chosen object.
+        rationale: why, for logs and step pictures.
+        graph: the dependency graph the choice was made on (graph-based policies).
+        path: the path from the target to the choice that decided it.
+    """
+
+    object_id: int
+    rationale: str
+    graph: tuple[m.GraphEdge, ...] = ()
+    path: tuple[int, ...] = ()
 
 
 class PolicyService(Service):
@@ -34,19 +53,26 @@ class PolicyService(Service):
         why = self.unready_reason()
         return {"ready": "no", "why": why} if why else {"ready": "yes"}
 
-    def choose(self, request: m.SelectRequest) -> tuple[int, str]:
-        """(object id, rationale) for a request with at least one candidate."""
+    def choose(self, request: m.SelectRequest) -> Choice | tuple[int, str]:
+        """A `Choice`, or (object id, rationale), for a request with at least one candidate."""
         raise NotImplementedError
 
     def select(self, request: m.SelectRequest) -> m.SelectReply:
         """Choose the next object to remove."""
         if not request.candidates:
             raise InvalidRequest("no candidates to choose from", step=request.step)
-        object_id, rationale = self.choose(request)
+        answer = self.choose(request)
+        choice = answer if isinstance(answer, Choice) else Choice(*answer)
         valid = sorted(c.object_id for c in request.candidates)
-        if object_id not in valid:
+        if choice.object_id not in valid:
             raise TorcError(
-                f"policy {self.policy!r} chose object {object_id}, not a candidate",
+                f"policy {self.policy!r} chose object {choice.object_id}, not a candidate",
                 candidates=valid,
             )
-        return m.SelectReply(object_id=object_id, policy=self.policy, rationale=rationale)
+        return m.SelectReply(
+            object_id=choice.object_id,
+            policy=self.policy,
+            rationale=choice.rationale,
+            graph=list(choice.graph),
+            path=list(choice.path),
+        )
