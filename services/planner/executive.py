@@ -27,7 +27,7 @@ from services.planner.episode import (
 )
 from services.planner.graph_overlay import draw_graph
 from services.planner.overlay import annotate, png_bytes
-from services.planner.select_request import select_request
+from services.planner.select_request import candidates_of, select_request
 
 
 class Client(Protocol):
@@ -230,19 +230,7 @@ class Executive:
             return m.SelectReply(
                 object_id=info.target_id, policy="target", rationale="the target has a valid grasp"
             )
-        removed = excluded | st.removed  # objects already in the bin stay there
-        graspable = [g for g in plan.objects if g.grasps and g.object_id not in removed]
-        candidates = [
-            m.Candidate(
-                object_id=g.object_id,
-                name=info.object_names.get(g.object_id, ""),
-                best_score=g.grasps[0].score,
-                n_grasps=len(g.grasps),
-                pixel_count=scene.object(g.object_id).pixel_count,
-            )
-            for g in graspable
-            if g.object_id != info.target_id
-        ]
+        candidates = candidates_of(info, scene, plan, excluded | st.removed)
         if not candidates:
             raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
         request = select_request(st, scene, plan, candidates)
