@@ -58,3 +58,17 @@ def hidden_behind_two() -> Scene:
         (2, (0.05, 0.05, 0.06), (0.50, 0.25, 0.0)),
         (3, (0.04, 0.04, 0.05), (0.58, 0.0, 0.0)),
     )
+
+
+def boxed_in() -> Scene:
+    """Target 1 stands in a pocket of four boxes with 1 cm gaps, its top seen over the lower
+    front box: no finger fits beside it, so it has no valid grasp."""
+    return box_scene(
+        "boxed_in",
+        1,
+        (1, (0.05, 0.05, 0.08), (0.60, 0.0, 0.0)),
+        (2, (0.05, 0.17, 0.10), (0.545, 0.0, 0.0)),  # in front (towards the camera)
+        (3, (0.05, 0.17, 0.16), (0.655, 0.0, 0.0)),  # behind
+        (4, (0.05, 0.05, 0.16), (0.60, 0.06, 0.0)),  # left
+        (5, (0.05, 0.05, 0.16), (0.60, -0.06, 0.0)),  # right
+    )

@@ -2,7 +2,7 @@
 
 Each edge v1 -> v2 ("v1 cannot be picked before v2") is an arrow from v1's mask centroid to
 v2's, coloured by its relation; the edges of the deciding path are drawn thick. A hidden
-target has no mask: its node sits in the panel's corner of the image, labelled "T?".
+target has no mask: its node, labelled "T?", sits above the objects that may hide it.
 """
 
 from __future__ import annotations
@@ -33,6 +33,24 @@ def _centroids(labels: np.ndarray) -> dict[int, tuple[int, int]]:
     return out
 
 
+def _hidden_node(
+    where: dict[int, tuple[int, int]], edges: Sequence[m.GraphEdge], target_id: int, w: int
+) -> tuple[int, int]:
+    """Where to draw a hidden target: 60 px above the weighted mean of the objects that may
+    hide it, kept inside the image."""
+    out = [
+        (where[e.target], e.weight)
+        for e in edges
+        if e.kind == "hidden_target" and e.source == target_id and e.target in where
+    ]
+    if not out:
+        return w - 30, 46
+    total = sum(wt for _, wt in out) or 1.0
+    u = sum(p[0] * wt for p, wt in out) / total
+    v = sum(p[1] * wt for p, wt in out) / total - 60
+    return int(np.clip(u, 20, w - 20)), int(max(v, 46))
+
+
 def draw_graph(
     img: np.ndarray,
     labels: np.ndarray,
@@ -55,7 +73,7 @@ def draw_graph(
     h, w = img.shape[:2]
     out = np.ascontiguousarray(img.copy())
     where = _centroids(labels)
-    hidden_at = (w - 30, 46)
+    hidden_at = _hidden_node(where, edges, target_id, w)
     if target_id not in where:
         where[target_id] = hidden_at
     on_path = set(itertools.pairwise(path))
