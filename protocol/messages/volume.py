@@ -5,7 +5,8 @@ free (a camera ray passed through it), occupied (a seen surface lies in it) or o
 lies behind a seen surface); occluded voxels carry the set of object ids whose surfaces hide
 them. On the wire the state grid travels as run lengths over the flattened grid and the
 occluder sets as one index per occluded voxel into a table of distinct sets, so a scene of
-20 objects costs a few kilobytes instead of a dense 80x80x40 array.
+20 objects costs about 100 kB at 1 cm (a few runs per voxel column) instead of the 250 kB
+of a dense state grid plus a set per voxel.
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ class OcclusionVolume:
         `set_index` is (nx, ny, nz) with the row in `sets` of each occluded voxel (other
         voxels' entries are ignored). Region volumes are computed here.
         """
+        if len(sets) > np.iinfo(np.uint16).max + 1:
+            raise ValueError(f"{len(sets)} distinct occluder sets; the wire form holds 65536")
         flat = np.ascontiguousarray(states, dtype=np.uint8).reshape(-1)
         if len(flat):
             change = np.flatnonzero(flat[1:] != flat[:-1]) + 1

@@ -7,7 +7,9 @@ next to that hull is cleared so the deposition can start where the object stood.
 
 A voxel hidden by the grasped object (its set contains the object, maybe with others) is its
 own region and never an obstacle of its pick, as in grasp validation: it may be the
-object's hidden back.
+object's hidden back. A voxel hidden only by the background (its set is empty: behind the
+bin, or behind the arm where it shows at the image edge) is no obstacle either: no seen
+object can hide anything there, and the arm's own shadow would put its start in collision.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ class OccludedSpace:
     """The occluded voxels of one pick, split by whose region they are.
 
     Attributes:
-        obstacles_m: centres of occluded voxels not in the picked object's region [m], (M, 3).
+        obstacles_m: centres of the voxels other objects occlude, outside the picked object's
+            region [m], (M, 3).
         own_m: centres of the voxels the picked object occludes [m], (K, 3).
         voxel_m: voxel edge [m].
     """
@@ -52,7 +55,8 @@ class OccludedSpace:
             return cls(_EMPTY, _EMPTY, volume.voxel_m)
         own_row = np.array([object_id in s for s in volume.occluder_sets], bool)
         own = own_row[rows] if object_id is not None else np.zeros(len(rows), bool)
-        return cls(centres[~own], centres[own], volume.voxel_m)
+        by_object = np.array([len(s) > 0 for s in volume.occluder_sets], bool)[rows]
+        return cls(centres[by_object & ~own], centres[own], volume.voxel_m)
 
 
 def reconstruct(

@@ -11,18 +11,23 @@ from services.motion.scene import PickScene
 
 
 def _volume() -> m.OcclusionVolume:
-    """A 10x10x5 grid of 1 cm at the origin: x 0-2 cm hidden by 1, x 5-6 cm by 2 and 1+2."""
+    """A 10x10x5 grid of 1 cm at the origin: x 0-2 cm hidden by 1, x 5-6 cm by 2 and 1+2,
+    x 9 cm by the background only."""
     states = np.ones((10, 10, 5), np.uint8)
     index = np.zeros(states.shape, np.int64)
     states[0:2] = OCCLUDED  # row 0: {1}
     states[5:7] = OCCLUDED
+    states[9] = OCCLUDED
     index[5] = 1  # {2}
     index[6] = 2  # {1, 2}
-    return m.OcclusionVolume.from_dense((0.0, 0.0, 0.0), 0.01, states, index, [[1], [2], [1, 2]])
+    index[9] = 3  # {}
+    sets = [[1], [2], [1, 2], []]
+    return m.OcclusionVolume.from_dense((0.0, 0.0, 0.0), 0.01, states, index, sets)
 
 
 def test_voxels_in_the_picked_objects_region_are_not_its_obstacles():
-    """For a pick of 1, voxels whose set holds 1 are its own; the rest are obstacles."""
+    """For a pick of 1, voxels whose set holds 1 are its own; those hidden by other objects
+    are obstacles; those hidden by the background alone are neither."""
     space = OccludedSpace.of(_volume(), 1)
     assert len(space.own_m) == 3 * 50 and len(space.obstacles_m) == 50  # 50 voxels per x slab
     assert np.allclose(space.obstacles_m[:, 0], 0.055)
