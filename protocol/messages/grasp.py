@@ -37,7 +37,8 @@ class ObjectGrasps:
         n_candidates: candidates generated before validation.
         rejected: rejection reason -> count (evidence of why grasps are missing).
         blocked_by: other object id -> share of this object's reachable-but-blocked grasps
-            that the other object blocks, in [0, 1].
+            that the other object blocks, in [0, 1]; empty when the object has a valid grasp
+            (paper: blocked-by edges only for objects without one).
     """
 
     object_id: int

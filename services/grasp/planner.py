@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from protocol.errors import ConfigError, InvalidRequest
+from protocol.messages.volume import OcclusionVolume
 from services.grasp.candidates import (
     Candidate,
     CandidateConfig,
@@ -21,7 +22,7 @@ from services.grasp.candidates import (
     generate_candidates,
 )
 from services.grasp.footprint import FootprintConfig, footprint_candidates
-from services.grasp.relations import blocked_by_weights, blocker_sets
+from services.grasp.relations import blocker_sets, grasp_blocked_by
 from services.grasp.side import SideConfig, side_candidates
 from services.grasp.slab import HandReach
 from services.grasp.validate import GraspResult, GraspValidator, ValidationConfig
@@ -81,7 +82,8 @@ class ObjectGrasps:
         status_counts: candidates per validation status (all statuses present, zeros too);
             "too_few_points" is 1 when the cloud had fewer than `min_object_points` points
             and no candidate was generated for it.
-        blocked_by: blocking object id -> weight in (0, 1] (see `relations.py`).
+        blocked_by: blocking object id -> weight in (0, 1] (see `relations.py`); empty when
+            the object has a valid grasp (the paper's B holds no edge out of such objects).
         blocker_sets: minimal sets of objects whose removal frees a reachable grasp; an
             empty set first when a grasp is valid now (see `relations.blocker_sets`).
     """
@@ -113,6 +115,7 @@ class GraspPlanner:
         table_z: float,
         seed: int,
         only: Iterable[int] | None = None,
+        occlusion: OcclusionVolume | None = None,
     ) -> dict[int, ObjectGrasps]:
         """Validated grasps and blocked-by relations of every object (or of `only` some).
 
@@ -122,12 +125,16 @@ class GraspPlanner:
             table_z: table top height [m].
             seed: seed of all sampling; the same inputs and seed give the same grasps.
             only: plan for these object ids only; the others are obstacles. All when None.
+            occlusion: the scene's occlusion volume; other objects' regions then block the
+                hand and the arm (`occluded.py`). None: only surface points do.
 
         Returns:
             Object id -> its grasps, for every object id given (or in `only`).
         """
         _check_inputs(points_by_id, normals_by_id)
-        validator = GraspValidator(self.robot, self.config.validation, points_by_id, table_z)
+        validator = GraspValidator(
+            self.robot, self.config.validation, points_by_id, table_z, occlusion
+        )
         envelope = validator.hand.envelope()
         reach = HandReach.from_hand(validator.hand)
         out: dict[int, ObjectGrasps] = {}
@@ -161,7 +168,7 @@ class GraspPlanner:
                 valid=valid[: self.config.max_valid_per_object],
                 n_candidates=len(candidates),
                 status_counts={s: counts[s] for s in STATUSES},
-                blocked_by=blocked_by_weights(results),
+                blocked_by=grasp_blocked_by(results),
                 blocker_sets=blocker_sets(results),
             )
         return out

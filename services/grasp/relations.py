@@ -2,7 +2,9 @@
 
 For object v1, only its reachable grasps (IK-feasible, table-clear) count. Among those that
 are blocked, the weight of "v1 blocked by v2" is the share that v2 blocks. A grasp blocked by
-two objects counts for both, so the weights of one object can sum to more than 1.
+two objects counts for both, so the weights of one object can sum to more than 1. As in the
+paper, "edges where v1 has at least one valid, collision-free grasp are not included in B":
+`grasp_blocked_by` reports none for such an object.
 """
 
 from __future__ import annotations
@@ -28,6 +30,19 @@ def blocked_by_weights(results: Iterable[GraspResult]) -> dict[int, float]:
         return {}
     counts = Counter(oid for r in blocked for oid in set(r.blocking_ids))
     return {oid: counts[oid] / len(blocked) for oid in sorted(counts)}
+
+
+def grasp_blocked_by(results: Iterable[GraspResult]) -> dict[int, float]:
+    """The paper's blocked-by edges out of one object: `blocked_by_weights`, or none at all
+    when some candidate is valid.
+
+    Args:
+        results: validation results of one object's candidates (any statuses).
+    """
+    results = list(results)
+    if any(r.status == "valid" for r in results):
+        return {}
+    return blocked_by_weights(results)
 
 
 def blocker_sets(results: Iterable[GraspResult]) -> tuple[frozenset[int], ...]:

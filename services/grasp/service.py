@@ -25,11 +25,18 @@ class GraspService(Service):
         return [Endpoint(K.GRASP_PLAN, m.GraspRequest, self.plan)]
 
     def plan(self, request: m.GraspRequest) -> m.GraspPlan:
-        """Candidates, validation and blocked-by relations for every visible object."""
+        """Candidates, validation and blocked-by relations for every visible object.
+
+        The scene's occlusion volume (when perception kept one) makes other objects'
+        occlusion regions obstacles of the hand and the arm; blocked-by relations are
+        reported only for objects with no valid grasp.
+        """
         t0 = time.perf_counter()
         points = {o.object_id: o.points_world.astype(float) for o in request.scene.objects}
         normals = {o.object_id: o.normals_world.astype(float) for o in request.scene.objects}
-        result = self.planner.plan(points, normals, request.table_z_m, request.seed)
+        result = self.planner.plan(
+            points, normals, request.table_z_m, request.seed, occlusion=request.scene.occlusion
+        )
         objects = []
         for oid in sorted(result):
             og = result[oid]

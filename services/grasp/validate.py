@@ -1,10 +1,15 @@
-"""Validation of one grasp candidate against the scene's surface points, the table and IK.
+"""Validation of one grasp candidate against the scene's points and occlusion, table and IK.
 
 The hand is the box model of `hand.py` at the pre-close opening, inflated by a margin and
 swept back to the pre-grasp pose so the straight approach is covered as well.
 
 Checks run cheap first: hand vs table, hand vs points (self collision / empty / blocked),
-then IK of the grasp, the arm's capsules vs the table, IK of the pre-grasp.
+hand vs other objects' occlusion regions (blocked, `occluded.py`), then IK of the grasp,
+the arm's capsules vs the table, IK of the pre-grasp, and the arm's links at both IK
+configurations vs the objects' points and regions (blocked or self collision,
+`arm_clearance.py`). An arm that touches an object the hand does not is first given other
+IK solutions (each seed alone, and the 180 deg flip: wrist and elbow land elsewhere)
+before the grasp is called blocked by it.
 
 Point tests work on partial (single-view) clouds: the object must have visible points between
 the fingers (its top or front face counts, the faces under the pads may be hidden); none of
@@ -18,13 +23,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-import coal
 import numpy as np
-import pinocchio as pin
 
 from protocol.errors import ConfigError
+from protocol.messages.volume import OcclusionVolume
+from services.grasp.arm_clearance import ArmClearance, ArmTableCheck
 from services.grasp.candidates import Candidate
 from services.grasp.hand import HandModel
+from services.grasp.occluded import OccludedRegions, OcclusionRule
 from services.robot.kinematics import solve_ik_multi
 from services.robot.model import RobotModel
 
@@ -32,6 +38,8 @@ GraspStatus = Literal[
     "valid", "blocked", "unreachable", "table_collision", "self_collision", "empty"
 ]
 _FLIP_ABOUT_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # same parallel grasp, fingers swapped
+# A candidate no IK solution survives fails with the furthest check any solution reached.
+_FAILURE_RANK: tuple[GraspStatus, ...] = ("unreachable", "table_collision", "self_collision")
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,23 @@ class ValidationConfig:
         "panda_leftfinger",
         "panda_rightfinger",
     )
+    # Links whose capsules skip the arm-vs-objects check (rule 5): link0 and link1 stand on
+    # the pedestal (link1 only turns about the base's vertical axis, the same column for
+    # every grasp); the hand and fingers are checked with the finer box model instead.
+    clearance_exempt_links: tuple[str, ...] = (
+        "panda_link0",
+        "panda_link1",
+        "panda_hand",
+        "panda_leftfinger",
+        "panda_rightfinger",
+    )
+    # Arm capsules kept this far from other objects' points and occluded voxels [m]: the
+    # clearance motion planning keeps from neighbours on the grasp line
+    # (`PickConfig.grasp_margin_m`), so a grasp valid here is not refused there.
+    arm_margin_m: float = 0.003
+    # Octree cell holding each surface point in the arm check [m]: a point counts as its
+    # 2 mm cell, at most 3.5 mm more clearance than `arm_margin_m`.
+    arm_point_cell_m: float = 0.002
     ik_max_iters: int = 100  # IK iteration budget per seed
     try_flipped: bool = True  # retry IK with the hand turned 180 deg about its approach axis
 
@@ -65,6 +90,12 @@ class ValidationConfig:
             )
         if self.pregrasp_distance_m < 0.0 or self.hand_margin_m < 0.0:
             raise ConfigError("pregrasp_distance_m and hand_margin_m must be >= 0")
+        if self.arm_margin_m < 0.0 or self.arm_point_cell_m <= 0.0:
+            raise ConfigError(
+                "arm_margin_m must be >= 0 and arm_point_cell_m > 0",
+                arm_margin_m=self.arm_margin_m,
+                arm_point_cell_m=self.arm_point_cell_m,
+            )
 
 
 @dataclass(frozen=True)
@@ -74,7 +105,8 @@ class GraspResult:
     Attributes:
         candidate: the candidate as generated.
         status: first failed check, or "blocked" / "valid" when all others passed.
-        blocking_ids: other objects with points in the hand volume or between the fingers.
+        blocking_ids: other objects with points or occlusion-region voxels in the hand volume
+            or between the fingers, or touched by the arm's links at the IK solutions.
         T_world_hand: (4, 4) grasp pose actually solved (the candidate or its 180 deg flip) [m].
         T_world_pregrasp: (4, 4) pose `pregrasp_distance_m` back along the approach [m].
         q_grasp_rad: (7,) arm joints at the grasp, None unless IK succeeded [rad].
@@ -95,38 +127,6 @@ class GraspResult:
         return self.status in ("valid", "blocked")
 
 
-class ArmTableCheck:
-    """Lowest point of the arm's collision capsules (`robot.capsules`) above the table."""
-
-    def __init__(self, robot: RobotModel, exempt_links: tuple[str, ...]) -> None:
-        self.robot = robot
-        self._data = robot.model.createData()
-        kept = [
-            g
-            for g in robot.capsules.geometryObjects
-            if robot.model.frames[g.parentFrame].name not in exempt_links
-        ]
-        self._joint = np.array([g.parentJoint for g in kept])
-        self._p_joint = np.array([g.placement.translation for g in kept])  # centre in joint [m]
-        self._axis_joint = np.array([g.placement.rotation[:, 2] for g in kept])
-        self._radius = np.array([g.geometry.radius for g in kept])
-        self._half_len = np.array([getattr(g.geometry, "halfLength", 0.0) for g in kept])
-        self._is_cylinder = np.array([isinstance(g.geometry, coal.Cylinder) for g in kept])
-
-    def lowest_z(self, arm_q: np.ndarray, finger_m: float) -> float:
-        """World z of the lowest capsule point [m] at arm joints `arm_q` [rad]."""
-        model, data = self.robot.model, self._data
-        pin.forwardKinematics(model, data, self.robot.full_q(arm_q, finger_m))
-        rot_z = np.array([data.oMi[j].rotation[2] for j in range(model.njoints)])  # (J, 3)
-        trans_z = np.array([data.oMi[j].translation[2] for j in range(model.njoints)])
-        centre_z = trans_z[self._joint] + np.einsum("ij,ij->i", rot_z[self._joint], self._p_joint)
-        axis_z = np.abs(np.einsum("ij,ij->i", rot_z[self._joint], self._axis_joint))
-        ring = np.where(
-            self._is_cylinder, self._radius * np.sqrt(np.clip(1 - axis_z**2, 0, 1)), self._radius
-        )
-        return float(np.min(centre_z - self._half_len * axis_z - ring))
-
-
 class GraspValidator:
     """Validates candidates of any object against one scene snapshot.
 
@@ -135,6 +135,8 @@ class GraspValidator:
         config: check thresholds.
         points_by_id: surface points of every object, world frame [m], keyed by object id.
         table_z: table top height [m].
+        occlusion: the scene's occlusion volume; None: no region blocks (rule 4 and the
+            region part of rule 5 do nothing).
     """
 
     def __init__(
@@ -143,6 +145,7 @@ class GraspValidator:
         config: ValidationConfig,
         points_by_id: dict[int, np.ndarray],
         table_z: float,
+        occlusion: OcclusionVolume | None = None,
     ) -> None:
         self.robot = robot
         self.config = config
@@ -161,7 +164,19 @@ class GraspValidator:
         )  # (K, 2, 3)
         self._ball_centre, self._ball_radius = self.hand.bounding_ball()
         self._corners = self.hand.swept_corners()
+        self._back = np.eye(4)  # grasp -> pre-grasp: back along the approach axis
+        self._back[2, 3] = -config.pregrasp_distance_m
         self._arm = ArmTableCheck(robot, config.table_exempt_links)
+        regions = OccludedRegions.of(occlusion)
+        self._occlusion = OcclusionRule(self.hand, regions)
+        self._clearance = ArmClearance(
+            robot,
+            dict(zip(self._ids, self._clouds, strict=True)),
+            regions,
+            config.arm_margin_m,
+            config.arm_point_cell_m,
+            config.clearance_exempt_links,
+        )
 
     def _near_points(self, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points (3, n) and labels (n,) of objects whose box touches the hand's ball."""
@@ -176,7 +191,7 @@ class GraspValidator:
     def geometry_status(
         self, oid: int, T_world_hand: np.ndarray
     ) -> tuple[GraspStatus, tuple[int, ...]]:
-        """Hand vs table and vs surface points, no IK: status and blocking object ids."""
+        """Hand vs table, surface points and occlusion regions, no IK: status and blockers."""
         R, t = T_world_hand[:3, :3], T_world_hand[:3, 3]
         if float(np.min(self._corners @ R[2])) + t[2] < self.table_z + self.config.table_margin_m:
             return "table_collision", ()
@@ -187,15 +202,42 @@ class GraspValidator:
             return "self_collision", ()
         if np.count_nonzero(in_gap & own) < self.config.min_points_between_pads:
             return "empty", ()
-        blockers = np.unique(labels[~own & (in_body | in_gap)])
-        return ("blocked" if len(blockers) else "valid"), tuple(int(b) for b in blockers)
+        blockers = {int(b) for b in labels[~own & (in_body | in_gap)]}
+        blockers |= self._occlusion.blockers(oid, T_world_hand)
+        return ("blocked" if blockers else "valid"), tuple(sorted(blockers))
 
     def _arm_clear(self, arm_q: np.ndarray) -> bool:
         lowest = self._arm.lowest_z(arm_q, 0.5 * self.hand.opening_m)
         return lowest >= self.table_z + self.config.arm_table_margin_m
 
+    def _reach(
+        self, T_try: np.ndarray, seeds: list[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray] | GraspStatus:
+        """Table-clear IK solutions (7,) of the grasp and its pre-grasp [rad], or why not."""
+        iters = self.config.ik_max_iters
+        q_grasp = solve_ik_multi(self.robot, T_try, seeds, max_iters=iters)
+        if q_grasp is None:
+            return "unreachable"
+        if not self._arm_clear(q_grasp):
+            return "table_collision"
+        T_pre = T_try @ self._back
+        q_pre = solve_ik_multi(self.robot, T_pre, [q_grasp, *seeds], max_iters=iters)
+        if q_pre is None:
+            return "unreachable"
+        if not self._arm_clear(q_pre):
+            return "table_collision"
+        return q_grasp, q_pre
+
     def validate(self, oid: int, candidate: Candidate, seeds: list[np.ndarray]) -> GraspResult:
         """Run all checks on one candidate of object `oid`, cheap ones first.
+
+        IK solutions are tried for the pose and its 180 deg flip, each first from all
+        `seeds` in order and, when a link other than the hand-rigid wrist touches an
+        object the hand does not already touch, again from each later seed alone (the
+        elbow lands elsewhere): an awkward solution inherited from a neighbouring grasp's
+        seed must not invent a blocker. The first solution whose arm adds no blocker is
+        kept; else the one with the fewest blockers in all. Solutions whose arm touches the
+        object's own points are dropped.
 
         Args:
             oid: id of the object the candidate grasps.
@@ -206,28 +248,34 @@ class GraspValidator:
             The result with status, blocking ids and, when reachable, both IK solutions.
         """
         T = candidate.T_world_hand
-        back = np.eye(4)
-        back[2, 3] = -self.config.pregrasp_distance_m
         status, blockers = self.geometry_status(oid, T)
         if status not in ("valid", "blocked"):
-            return GraspResult(candidate, status, blockers, T, T @ back)
+            return GraspResult(candidate, status, blockers, T, T @ self._back)
         poses = [T, T @ _FLIP_ABOUT_Z] if self.config.try_flipped else [T]
-        iters = self.config.ik_max_iters
-        table_hit = False
+        finger_m = 0.5 * self.hand.opening_m
+        failed: GraspStatus = "unreachable"
+        best: GraspResult | None = None
         for T_try in poses:
-            q_grasp = solve_ik_multi(self.robot, T_try, seeds, max_iters=iters)
-            if q_grasp is None:
-                continue
-            if not self._arm_clear(q_grasp):
-                table_hit = True
-                continue
-            T_pre = T_try @ back
-            q_pre = solve_ik_multi(self.robot, T_pre, [q_grasp, *seeds], max_iters=iters)
-            if q_pre is None:
-                continue
-            if not self._arm_clear(q_pre):
-                table_hit = True
-                continue
-            return GraspResult(candidate, status, blockers, T_try, T_pre, q_grasp, q_pre)
-        failed: GraspStatus = "table_collision" if table_hit else "unreachable"
-        return GraspResult(candidate, failed, blockers, T, T @ back)
+            trials = [seeds]
+            for trial in trials:
+                got = self._reach(T_try, trial)
+                if isinstance(got, str):
+                    failed = max(failed, got, key=_FAILURE_RANK.index)
+                    continue
+                q_grasp, q_pre = got
+                arm = self._clearance.check(oid, [q_grasp, q_pre], finger_m)
+                ids = tuple(sorted(set(blockers) | arm.blocking_ids))
+                if not arm.own and len(ids) == len(blockers):
+                    return GraspResult(
+                        candidate, status, blockers, T_try, T_try @ self._back, q_grasp, q_pre
+                    )
+                if arm.own:
+                    failed = "self_collision"
+                elif best is None or len(ids) < len(best.blocking_ids):
+                    T_pre = T_try @ self._back
+                    best = GraspResult(candidate, "blocked", ids, T_try, T_pre, q_grasp, q_pre)
+                if len(trials) == 1 and arm.ik_dependent:  # other elbows: later seeds alone
+                    trials.extend([s] for s in seeds[1:])
+        if best is not None:
+            return best
+        return GraspResult(candidate, failed, blockers, T, T @ self._back)

@@ -1,4 +1,5 @@
-"""Synthetic scenes for the grasp tests: box surfaces sampled with trimesh, with normals.
+"""Synthetic scenes for the grasp tests: box surfaces sampled with trimesh, with normals, and
+occlusion volumes whose occluded voxels fill given world boxes.
 
 Full clouds cover every face. Single-view clouds keep only what the project's one camera at
 (-0.25, 0, 0.90) m sees: faces turned toward it, minus points another box (or the box itself)
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from protocol.messages.volume import FREE, OCCLUDED, OcclusionVolume
 from services.robot.model import RobotModel, load_robot
 
 
@@ -123,3 +125,30 @@ def boxed_in():
 def make_single_view():
     """`single_view_scene` as a fixture."""
     return single_view_scene
+
+
+def region_volume(
+    regions: list[tuple[tuple[float, float, float], tuple[float, float, float], list[int]]],
+    origin_m: tuple[float, float, float] = (0.2, -0.4, 0.0),
+    shape: tuple[int, int, int] = (80, 80, 80),
+    voxel_m: float = 0.01,
+) -> OcclusionVolume:
+    """A volume whose voxels with centres in each world box (lo, hi) [m] are occluded by
+    that box's occluder set (later boxes win); all other voxels are free."""
+    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), axis=-1)
+    centres = np.asarray(origin_m) + (ijk + 0.5) * voxel_m
+    states = np.full(shape, FREE, np.uint8)
+    set_index = np.zeros(shape, np.int64)
+    for row, (lo, hi, _) in enumerate(regions):
+        inside = np.all((centres >= lo) & (centres <= hi), axis=-1)
+        states[inside] = OCCLUDED
+        set_index[inside] = row
+    return OcclusionVolume.from_dense(
+        origin_m, voxel_m, states, set_index, [list(ids) for _, _, ids in regions]
+    )
+
+
+@pytest.fixture(scope="session")
+def make_region_volume():
+    """`region_volume` as a fixture."""
+    return region_volume

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from services.grasp.candidates import Candidate
-from services.grasp.relations import blocked_by_weights, blocker_sets
+from services.grasp.relations import blocked_by_weights, blocker_sets, grasp_blocked_by
 from services.grasp.validate import GraspResult
 
 _CANDIDATE = Candidate(np.eye(4), 0.05, 0.5, np.zeros((2, 3)))
@@ -54,3 +54,11 @@ def test_blocker_sets_are_the_minimal_sets_of_reachable_grasps() -> None:
     ]
     assert blocker_sets(results) == (frozenset({2}), frozenset({4, 5}))
     assert blocker_sets([*results, _result("valid")])[0] == frozenset()
+
+
+def test_paper_edges_leave_out_objects_with_a_valid_grasp() -> None:
+    """One valid grasp removes every blocked-by edge; without one the weights stay."""
+    blocked = [_result("blocked", (2,)), _result("blocked", (2, 3))]
+    assert grasp_blocked_by(blocked) == {2: 1.0, 3: 0.5}
+    assert grasp_blocked_by([*blocked, _result("valid")]) == {}
+    assert grasp_blocked_by(iter(blocked)) == {2: 1.0, 3: 0.5}  # any iterable

@@ -114,9 +114,13 @@ def test_arm_capsules_measure_height_above_table(robot) -> None:
 
 
 def test_bad_config_raises() -> None:
-    """An opening beyond the Panda's 8 cm is rejected with ConfigError."""
+    """An opening beyond the Panda's 8 cm, a negative arm margin or a zero cell are refused."""
     with pytest.raises(ConfigError):
         ValidationConfig(pre_close_opening_m=0.1)
+    with pytest.raises(ConfigError, match="arm_margin_m"):
+        ValidationConfig(arm_margin_m=-0.001)
+    with pytest.raises(ConfigError, match="arm_point_cell_m"):
+        ValidationConfig(arm_point_cell_m=0.0)
 
 
 def test_top_face_between_the_fingers_is_enough_on_a_partial_cloud(robot) -> None:
