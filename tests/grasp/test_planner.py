@@ -76,7 +76,7 @@ def test_same_seed_same_plan(planner, make_scene) -> None:
     )
 
 
-def test_six_object_scene_plans_within_budget(planner, make_scene) -> None:
+def test_six_object_scene_gives_every_object_a_valid_grasp(planner, make_scene) -> None:
     """Six 2000-point objects all get an entry and a valid grasp (timings: benchmarks/)."""
     points, normals = make_scene(
         [
