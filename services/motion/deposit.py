@@ -187,6 +187,8 @@ def plan_deposit(
     spots = ranked_spots(attached_hand_m, pick_scene, yaw0 + np.array(_YAWS_RAD), keep_m, limits)
     seeds = [lift_q, *seeds_toward(robot, bin_box.centre_m)]
     in_bin = replace(carry, table_z_m=None)
+    # The fingers open at the release: they must fit there too, or the retreat starts stuck.
+    opened = replace(in_bin, finger_m=OPEN_FINGER_M, attached_hand_m=None)
     tried: list[dict] = []
     feasible: list[tuple[float, int, Deposit]] = []  # (object bottom z at release [m], try)
     for fill_z, spot, yaw in spots[: limits.max_tries]:
@@ -205,7 +207,7 @@ def plan_deposit(
             continue
         full_m = max(0.0, hand_z - hang - fill_z - limits.release_height_m)
         lower_m = _deepest_release(
-            robot, collision, q, (yaw, spot, hand_z), full_m, (in_bin,), limits
+            robot, collision, q, (yaw, spot, hand_z), full_m, (in_bin, opened), limits
         )
         drop_m = full_m - lower_m
         record["drop_m"] = round(drop_m, 3)
@@ -231,6 +233,9 @@ def plan_deposit(
     )
 
 
+OPEN_FINGER_M = 0.04  # each finger joint fully open [m], as the release leaves them
+
+
 def _deepest_release(
     robot: RobotModel,
     collision: RobotCollision,
@@ -242,8 +247,8 @@ def _deepest_release(
 ) -> float:
     """How far [m] (up to `full_m`) the hand can go down from the place pose, `place` =
     (yaw [rad], spot xy [m], hand z [m]), with the release pose valid in every one of
-    `scenes` (the hand and the fingers closed on the object fit between the walls and
-    contents there); bisected to `fill_step_m` when the full depth does not fit."""
+    `scenes` (the hand with the fingers closed on the object, and then opened, fit between
+    the walls and contents there); bisected to `fill_step_m` when the full depth does not fit."""
     yaw, spot, hand_z = place
 
     def fits(lower_m: float) -> bool:

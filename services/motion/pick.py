@@ -341,13 +341,17 @@ class PickPlanner:
 
     def _lift_m(self, scene: PickScene) -> float:
         """Extraction length [m]: `lift_height_m`, or more until the target's bottom clears
-        the neighbours beside it by the carry clearance (capped at `max_lift_height_m`)."""
+        the neighbours beside it by the carry clearance (capped at `max_lift_height_m`).
+
+        The target counts as rebuilt (`target_hull_m`): the deposition carries it so and
+        starts where the lift ends."""
         cfg = self.config
         reach_m = cfg.attached_radius_m + cfg.margin_m + cfg.lift_clearance_m
-        top_z = neighbour_top_z(scene.target_m, scene.others_tree, reach_m)
+        body = scene.target_hull_m if len(scene.target_hull_m) else scene.target_m
+        top_z = neighbour_top_z(body, scene.others_tree, reach_m)
         if top_z is None:
             return cfg.lift_height_m
-        needed_m = top_z + reach_m - float(scene.target_m[:, 2].min())
+        needed_m = top_z + reach_m - float(body[:, 2].min())
         return float(np.clip(needed_m, cfg.lift_height_m, cfg.max_lift_height_m))
 
     def _cartesian_offset(self, name, start_q, up_m: float, scene) -> np.ndarray:

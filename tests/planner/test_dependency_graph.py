@@ -101,6 +101,21 @@ def test_a_visible_target_is_an_ordinary_node():
     assert edges(g) == {(T, 1): ("behind", 1.0)}
 
 
+def test_relations_towards_the_target_are_left_out_and_their_sources_stay_free():
+    """A neighbour that looks behind the seen target gets no edge to it, so its own blocked-by
+    or behind edges (or none: a sink) decide, and no cycle runs through the target."""
+    rel = [blocked(T, 1, 0.5), blocked(T, 2, 0.5), behind(1, T), behind(2, T), behind(2, 3)]
+    g = graph(rel, [1, 2, 3, T], visible=True)
+    assert edges(g) == {
+        (T, 1): ("blocked_by", 0.5),
+        (T, 2): ("blocked_by", 0.5),
+        (2, 3): ("behind", 1.0),
+    }
+    assert g.graph["into_target"] == 2
+    d = select(g, T, {1: 0.5, 3: 0.5})
+    assert d.sink_scores == {1: pytest.approx(0.5), 3: pytest.approx(0.5)}
+
+
 # ---------------------------------------------------------------- selection
 
 

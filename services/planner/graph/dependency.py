@@ -1,7 +1,9 @@
 """The DG-SELECT dependency graph G(V, E) and the choice of the next object on it.
 
 Nodes are the visible objects and the target; an edge `v1 -> v2` says v1 cannot be picked
-before v2. Edges enter in the paper's order of priority ("Approach 2. DG-SELECT"): every
+before v2. Relations towards the target are left out (torc's reading: the scored paths start
+at the target and picking it ends the episode, so "v1 waits for the target" only closes
+cycles through it). Edges enter in the paper's order of priority ("Approach 2. DG-SELECT"): every
 "below" edge; then "blocked_by" edges of objects that still have no outgoing edge; then
 "behind" edges of objects that still have none. A target that is not visible gets a hidden
 node, carrying the target's id, with a "hidden_target" edge to every object whose occlusion
@@ -143,7 +145,8 @@ def build_graph(
 
     Returns:
         A DiGraph with node attributes `hidden`, `occlusion_m3` and edge attributes `kind`,
-        `weight`; graph attributes `target` and `dropped` (relations naming unknown objects).
+        `weight`; graph attributes `target`, `dropped` (relations naming unknown objects)
+        and `into_target` (relations towards the target, left out).
     """
     cfg = config or GraphConfig()
     relations = list(relations)
@@ -156,6 +159,11 @@ def build_graph(
         graph.add_node(oid, hidden=False, occlusion_m3=float(volume.get(oid, 0.0)))
     known = [r for r in relations if r.v1 in ids and r.v2 in ids and r.v1 != r.v2]
     graph.graph["dropped"] = sum(1 for r in relations if r.v1 != r.v2) - len(known)
+    # The target's paths are the only ones scored, and picking the target ends the episode:
+    # an edge into it ("x waits for the target") only closes cycles through it, which cut
+    # every path via x (a neighbour that looks "behind" the seen target, say).
+    graph.graph["into_target"] = sum(1 for r in known if r.v2 == target_id)
+    known = [r for r in known if r.v2 != target_id]
     for kind in ("below", "blocked_by", "behind"):
         _add_edges(graph, [r for r in known if r.kind == kind], uniform=kind != "blocked_by")
     if not target_visible:
