@@ -14,13 +14,14 @@ def candidates_of(
     info: m.EpisodeInfo, scene: m.SceneState, plan: m.GraspPlan, removed: set[int]
 ) -> list[m.Candidate]:
     """The non-target objects with a valid grasp, less `removed` (in the bin, or excluded)."""
+    pixels = {o.object_id: o.pixel_count for o in scene.objects}
     return [
         m.Candidate(
             object_id=g.object_id,
             name=info.object_names.get(g.object_id, ""),
             best_score=g.grasps[0].score,
             n_grasps=len(g.grasps),
-            pixel_count=scene.object(g.object_id).pixel_count,
+            pixel_count=pixels.get(g.object_id, 0),
         )
         for g in plan.objects
         if g.grasps and g.object_id not in removed and g.object_id != info.target_id
