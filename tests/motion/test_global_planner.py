@@ -19,7 +19,11 @@ MARGIN_M = 0.02
 def setup():
     robot = load_robot()
     collision = RobotCollision(robot)
-    planner = GlobalPlanner(robot, collision, GlobalPlannerConfig(time_limit_s=5.0))
+    # The shortcut's time budget is only a safety net; a generous one keeps the pass count
+    # the bound, so a loaded CI machine still gets the same path from the same query.
+    planner = GlobalPlanner(
+        robot, collision, GlobalPlannerConfig(time_limit_s=5.0, simplify_time_s=30.0)
+    )
     home = np.array(robot.spec.home_q)
     start, goal = home.copy(), home.copy()
     start[0], goal[0] = 1.3, -1.3  # hand swings from +y to -y through the x-z plane
@@ -72,7 +76,9 @@ def test_same_query_same_path_and_seed_changes_it(setup):
     robot, collision, planner, start, goal, _, scene = setup
     a, b = planner.plan(start, goal, scene), planner.plan(start, goal, scene)
     assert np.array_equal(a.q_rad, b.q_rad) and a.state_checks == b.state_checks
-    other = GlobalPlanner(robot, collision, GlobalPlannerConfig(time_limit_s=5.0, seed=2))
+    other = GlobalPlanner(
+        robot, collision, GlobalPlannerConfig(time_limit_s=5.0, simplify_time_s=30.0, seed=2)
+    )
     assert not np.array_equal(other.plan(start, goal, scene).q_rad, a.q_rad)
 
 
