@@ -10,7 +10,13 @@ import networkx as nx
 import pytest
 
 from protocol.errors import InvalidRequest
-from services.planner.graph.dependency import GraphConfig, build_graph, describe, select
+from services.planner.graph.dependency import (
+    GraphConfig,
+    build_graph,
+    describe,
+    scoring_graph,
+    select,
+)
 from services.planner.graph.paths import PathBudget, simple_path_sums
 from services.planner.graph.relations import Relation
 
@@ -162,11 +168,21 @@ def test_only_candidates_are_chosen():
 
 
 def test_no_candidate_sink_falls_back_to_the_heaviest_reachable_candidate():
-    """Candidates 1 and 2 lead only to sink 3 (no grasp): the heavier of them is chosen."""
-    g = graph([behind(1, 3), behind(2, 3)], [1, 2, 3], volumes={1: 7e-4, 2: 3e-4})
+    """Candidates 1 and 2 each behind the other: no sink; the heavier reachable one is chosen
+    (equal path sums here, so the larger occlusion volume decides)."""
+    g = graph([behind(1, 2), behind(2, 1)], [1, 2], volumes={1: 7e-4, 2: 3e-4})
     d = select(g, T, {1: 0.1, 2: 0.9})
     assert (d.object_id, d.fallback, d.path) == (1, "reachable", (T, 1))
-    assert describe(d).startswith("no candidate sink reachable (1 sink); candidate 1 score 0.700")
+
+
+def test_a_candidate_does_not_wait_for_an_object_that_cannot_be_picked():
+    """Candidate 1 looks behind 3, which has no grasp and is blocked by the far object 4:
+    the edge 1 -> 3 is cut for scoring, so 1 keeps the target's path instead of 4."""
+    g = graph([behind(1, 3), blocked(3, 4, 1.0)], [1, 3, 4], volumes={1: 1e-3})
+    d = select(g, T, {1: 0.5, 4: 0.5})
+    assert (d.object_id, d.fallback, d.path) == (1, "none", (T, 1))
+    assert scoring_graph(g, {1: 0.5, 4: 0.5}).graph["cut"] == 1
+    assert g.has_edge(1, 3)  # the graph itself (as drawn) keeps the relation
 
 
 def test_unreachable_candidates_fall_back_to_occlusion_then_grasp_score():

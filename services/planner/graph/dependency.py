@@ -12,7 +12,8 @@ region could hold it.
 The choice is the sink (no outgoing edge) that maximises the sum over all simple paths from
 the target's node to it of the product of the edge weights, each node's outgoing weights
 normalised to sum to 1 (`paths.simple_path_sums`). Only candidates (objects with a valid
-grasp) can be chosen:
+grasp) can be chosen, and the scores are computed on `scoring_graph`: a candidate's edges to
+objects that cannot be picked now are cut (torc's reading, see there):
 
 1. the candidate sink with the highest score;
 2. if no candidate sink has a positive score: the reachable candidate (not a sink) with the
@@ -184,6 +185,23 @@ def _path_edges(graph: nx.DiGraph, path: tuple[int, ...]) -> tuple[Edge, ...]:
     )
 
 
+def scoring_graph(graph: nx.DiGraph, candidates: Mapping[int, float]) -> nx.DiGraph:
+    """`graph` without the edges from a candidate to an object that is not one.
+
+    A candidate has a valid, collision-free grasp: it can be picked now, so it does not wait
+    for an object that cannot be ("v1 cannot be picked before v2" is then false for v1).
+    Following such an edge would carry the candidate's share of the target's paths away
+    from it, through chains of blocked objects, to sinks unrelated to the target. Edges
+    between candidates (one behind another) stay: they order the pickable ones. Graph
+    attribute `cut` counts the edges removed.
+    """
+    cut = [(u, v) for u, v in graph.edges if u in candidates and v not in candidates]
+    out = graph.copy()
+    out.remove_edges_from(cut)
+    out.graph["cut"] = len(cut)
+    return out
+
+
 def select(
     graph: nx.DiGraph,
     target_id: int,
@@ -205,6 +223,7 @@ def select(
         raise InvalidRequest("no candidates to choose from", target=target_id)
     if target_id not in graph:
         raise InvalidRequest("target is not a graph node", target=target_id, nodes=sorted(graph))
+    graph = scoring_graph(graph, candidates)
     sums = simple_path_sums(graph, target_id, budget)
     sink_scores = {
         v: x for v, x in sorted(sums.mass.items()) if v != target_id and graph.out_degree(v) == 0

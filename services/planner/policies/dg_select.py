@@ -28,6 +28,7 @@ from services.planner.graph.dependency import (
     GraphConfig,
     build_graph,
     describe,
+    scoring_graph,
     select,
 )
 from services.planner.graph.paths import PathBudget, normalized_successors
@@ -112,10 +113,11 @@ class DgSelectPolicy(PolicyService):
     def choose(self, request: m.SelectRequest) -> Choice:
         graph = request_graph(request, self.config)
         decision = _decide_on(graph, request, self.config)
+        scored = scoring_graph(graph, {c.object_id: c.best_score for c in request.candidates})
         return Choice(
             object_id=decision.object_id,
             rationale=describe(decision),
-            graph=tuple(graph_edges(graph)),
+            graph=tuple(graph_edges(scored)),  # the edges the choice was made on
             path=decision.path,
         )
 
