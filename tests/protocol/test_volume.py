@@ -19,6 +19,19 @@ def _grid() -> tuple[np.ndarray, np.ndarray, list[list[int]]]:
     return states, set_index, [[], [4], [4, 7]]
 
 
+def _scene(volume: m.OcclusionVolume) -> m.SceneState:
+    """An empty scene state carrying `volume`."""
+    return m.SceneState(
+        stamp_s=0.0,
+        objects=[],
+        labels=np.zeros((2, 2), np.int32),
+        target_id=1,
+        target_visible=False,
+        camera_position_world=(0.0, 0.0, 1.0),
+        occlusion=volume,
+    )
+
+
 def test_dense_grid_round_trips_through_runs() -> None:
     """States and per-voxel occluder sets decode to exactly the dense grid encoded."""
     states, set_index, sets = _grid()
@@ -44,16 +57,7 @@ def test_wire_form_is_plain_msgpack_runs() -> None:
     """Plain msgpack sees run lengths and values, not a dense grid."""
     states = np.full((80, 80, 40), OCCUPIED, np.uint8)
     volume = m.OcclusionVolume.from_dense((0, 0, 0), 0.01, states, np.zeros_like(states), [])
-    scene = m.SceneState(
-        stamp_s=0.0,
-        objects=[],
-        labels=np.zeros((2, 2), np.int32),
-        target_id=1,
-        target_visible=False,
-        camera_position_world=(0.0, 0.0, 1.0),
-        occlusion=volume,
-    )
-    data = encode(scene)
+    data = encode(_scene(volume))
     assert len(data) < 2000
     raw = msgpack.unpackb(data, strict_map_key=False)
     assert raw["v"] == 2 and raw["occlusion"]["state_runs"]["shape"] == [1]
@@ -64,20 +68,7 @@ def test_runs_that_do_not_cover_the_grid_are_refused() -> None:
     """A volume whose runs miss voxels fails to decode, naming the struct."""
     states, set_index, sets = _grid()
     volume = m.OcclusionVolume.from_dense((0, 0, 0), 0.01, states, set_index, sets)
-    raw = msgpack.unpackb(
-        encode(
-            m.SceneState(
-                stamp_s=0.0,
-                objects=[],
-                labels=np.zeros((2, 2), np.int32),
-                target_id=1,
-                target_visible=False,
-                camera_position_world=(0.0, 0.0, 1.0),
-                occlusion=volume,
-            )
-        ),
-        strict_map_key=False,
-    )
+    raw = msgpack.unpackb(encode(_scene(volume)), strict_map_key=False)
     raw["occlusion"]["shape"] = [6, 5, 5]
     with pytest.raises(DecodeError, match="voxels") as err:
         decode(msgpack.packb(raw, use_bin_type=True), m.SceneState)
