@@ -8,6 +8,9 @@ Compares, on an in-process router over TCP loopback:
 * raw put: a Zenoh put of the same bytes to a subscriber that answers with a 1-byte put
   (ping-pong), i.e. the plain pub/sub transport cost.
 
+It also times one memcpy of the encoded bytes, and ends with the two ratios the
+performance goals are stated in: typed call / raw get, and codec encode + decode / memcpy.
+
 Run: ``make bench-bus`` or ``.venv/bin/python -m benchmarks.bus_roundtrip [--n 50]``.
 """
 
@@ -70,6 +73,12 @@ def main() -> None:
 
         encode_s = []
         decode_s = []
+        memcpy_s = []
+        scratch = bytearray(wire)
+        for _ in range(args.n):
+            t0 = time.perf_counter()
+            bytes(scratch)
+            memcpy_s.append(time.perf_counter() - t0)
         for _ in range(args.n):
             t0 = time.perf_counter()
             data = codec.encode(obs)
@@ -90,10 +99,16 @@ def main() -> None:
                 fn()
                 samples.append(time.perf_counter() - t0)
             results[name] = samples
+        print(f"{'memcpy':16s} {stats(memcpy_s)}")
         print(f"{'codec encode':16s} {stats(encode_s)}")
         print(f"{'codec decode':16s} {stats(decode_s)}")
         for name, samples in results.items():
             print(f"{name:16s} {stats(samples)}")
+        med = statistics.median
+        typed, raw_get = med(results["typed Bus.call"]), med(results["raw zenoh get"])
+        codec_s = med(encode_s) + med(decode_s)
+        print(f"ratio typed Bus.call / raw zenoh get: {typed / raw_get:.2f}")
+        print(f"ratio codec encode+decode / memcpy:   {codec_s / med(memcpy_s):.2f}")
         for entity in (q_raw, sub_ack, sub_big):
             entity.undeclare()
         client.close()

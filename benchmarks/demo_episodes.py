@@ -1,7 +1,9 @@
 """Demo episodes over several seeds, each service in its own process.
 
 Prints, per seed: success, picks, non-target drops, wall time; then the mean time per
-step and per service. Run: ``.venv/bin/python -m benchmarks.demo_episodes --seeds 5``.
+step and per service, and each service's resident memory after the first and after the
+last episode (the leak check: with `--seeds 100` the two should be within 10 %).
+Run: ``.venv/bin/python -m benchmarks.demo_episodes --seeds 5``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,29 @@ from services.launch.manifest import DEFAULT_MANIFEST
 from services.launch.supervisor import Supervisor
 
 
+def resident_mb(pids: dict[str, int]) -> dict[str, float]:
+    """Resident set size [MB] of each live process (VmRSS from /proc)."""
+    out = {}
+    for name, pid in pids.items():
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            continue
+        rss = [line.split()[1] for line in status.splitlines() if line.startswith("VmRSS:")]
+        out[name] = int(rss[0]) / 1024 if rss else 0.0
+    return out
+
+
+def print_memory(first: dict[str, float], last: dict[str, float], n: int) -> None:
+    """One line per service: RSS after episode 1 and after episode `n`, and the change."""
+    print(f"resident memory [MB] after episode 1 -> after episode {n}:")
+    for name in sorted(first):
+        if name in last:
+            change = 100.0 * (last[name] - first[name]) / max(first[name], 1e-9)
+            print(f"  {name:<24}{first[name]:8.0f} -> {last[name]:8.0f}  ({change:+.1f} %)")
+    print(f"  {'cell total':<24}{sum(first.values()):8.0f} -> {sum(last.values()):8.0f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5, help="episodes, seeds 0..N-1")
@@ -39,6 +64,8 @@ def main() -> None:
         Supervisor(DEFAULT_MANIFEST, router.endpoint, ns, log_dir=logs) as sup,
     ):
         sup.wait_ready(120.0)
+        first_memory: dict[str, float] = {}
+        memory: dict[str, float] = {}
         with Bus.connect(router.endpoint, "bench") as bus:
             for seed in range(args.seeds):
                 r = bus.call(
@@ -49,6 +76,8 @@ def main() -> None:
                     1800.0,
                 )  # fmt: skip
                 results.append(r)
+                memory = resident_mb(sup.pids())
+                first_memory = first_memory or memory
                 print(
                     f"seed {seed}: {'success' if r.success else 'failure'} ({r.reason}), "
                     f"picks {r.picks}, drops {r.drops}, {r.total_s:.1f} s"
@@ -68,6 +97,7 @@ def main() -> None:
           f" service logs in {logs}")  # fmt: skip
     print("mean time per step and service: " + ", ".join(
         f"{k} {statistics.mean(v):.2f} s" for k, v in sorted(per_service.items())))  # fmt: skip
+    print_memory(first_memory, memory, len(results))
 
 
 if __name__ == "__main__":

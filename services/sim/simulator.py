@@ -148,9 +148,11 @@ class Simulator:
             "panda_leftfinger",
             "panda_rightfinger",
         ]
-        self._robot_bodies = {
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot_names
-        }
+        robot_bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot_names]
+        self._geom_robot = np.isin(m.geom_bodyid, robot_bodies)  # (ngeom,) on the arm
+        self._geom_static = m.geom_bodyid == 0  # (ngeom,) on the world body
+        if m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
+            raise ValueError("the arm's contact force check reads elliptic-cone contacts")
         self.reset()
 
     def _jid(self, name: str) -> int:
@@ -261,15 +263,21 @@ class Simulator:
         return tuple(in_bin), tuple(dropped)
 
     def _arm_static_contact_n(self) -> float:
-        """Total normal force [N] that the robot exerts on the static world (table, bin)."""
-        total = 0.0
-        force = np.zeros(6)
-        for i, c in enumerate(self.data.contact[: self.data.ncon]):
-            b1, b2 = self.model.geom_bodyid[c.geom1], self.model.geom_bodyid[c.geom2]
-            if (b1 in self._robot_bodies and b2 == 0) or (b2 in self._robot_bodies and b1 == 0):
-                mujoco.mj_contactForce(self.model, self.data, i, force)
-                total += abs(force[0])
-        return total
+        """Total normal force [N] that the robot exerts on the static world (table, bin).
+
+        With elliptic cones a contact's normal force is the first row of its constraint
+        block (`efc_force[efc_address]`, what `mj_contactForce` returns); contacts without
+        constraint rows (efc_address -1) carry no force.
+        """
+        contact = self.data.contact
+        geoms = contact.geom
+        if len(geoms) == 0:
+            return 0.0
+        robot, static = self._geom_robot, self._geom_static
+        g1, g2 = geoms[:, 0], geoms[:, 1]
+        rows = contact.efc_address[(robot[g1] & static[g2]) | (robot[g2] & static[g1])]
+        rows = rows[rows >= 0]
+        return float(np.abs(self.data.efc_force[rows]).sum())
 
     # --- execution ---------------------------------------------------------------------
     def execute(self, segments: Sequence[TrajectorySegment]) -> ExecutionOutcome:

@@ -130,3 +130,30 @@ def test_garbage_bytes_and_nan_are_rejected():
     with pytest.raises(DecodeError) as info:
         codec.decode(codec.encode(dataclasses.replace(obs, depth_m=depth)), m.Observation)
     assert info.value.field == "depth_m"
+
+
+def test_decoded_arrays_are_read_only_views_into_the_received_bytes():
+    """No array is copied on decode: each is a read-only view that keeps the bytes alive."""
+    data = codec.encode(observation(h=4, w=5))
+    obs = codec.decode(data, m.Observation)
+    assert np.shares_memory(obs.depth_m, np.frombuffer(data, np.uint8))
+    assert not obs.depth_m.flags.writeable
+    with pytest.raises(ValueError):
+        obs.depth_m[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("nan")])
+def test_non_finite_scalars_are_rejected_with_the_field(value):
+    """A NaN or infinite float field is a DecodeError naming the field, not a message."""
+    with pytest.raises(DecodeError, match="NaN or inf") as info:
+        codec.decode(_tamper(observation(h=2, w=2), ["gripper_width_m"], value), m.Observation)
+    assert info.value.field == "gripper_width_m"
+
+
+def test_extra_keys_in_an_array_map_and_a_non_map_message_are_rejected():
+    """An array map with a fourth key, and bytes that are msgpack but not a map, both fail."""
+    with pytest.raises(DecodeError) as info:
+        codec.decode(_tamper(observation(h=2, w=2), ["depth_m", "extra"], 1), m.Observation)
+    assert info.value.field.startswith("depth_m")
+    with pytest.raises(DecodeError, match="map"):
+        codec.decode(msgpack.packb([1, 2]), m.Observation)

@@ -1,0 +1,116 @@
+"""Replay recorded requests to one service in this process: its time and whether it answers
+the same.
+
+Reads the `.req` / `.rep` pairs written by ``benchmarks.profile_episode --record DIR``,
+sends every request whose key names `--service` (e.g. `grasp`, `motion`) to a fresh
+instance of that service's handler, times each call and compares the new reply with the
+recorded one field by field, ignoring the timing fields (`elapsed_s`, `planning_s`).
+A change that should not alter behaviour must print `same answers: N/N`.
+
+Run: ``.venv/bin/python -m benchmarks.replay_requests out/requests/clutter_0000 --service grasp``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from protocol import codec
+from protocol import keys as K
+from services.common.service import Service
+
+TIMING_FIELDS = frozenset({"elapsed_s", "planning_s"})
+
+
+def _service(name: str) -> Service:
+    if name == K.GRASP:
+        from services.grasp.service import GraspService
+
+        return GraspService()
+    if name == K.MOTION:
+        from services.motion.service import MotionService
+
+        return MotionService()
+    if name == K.PERCEPTION:
+        from services.perception.service import PerceptionService
+
+        return PerceptionService()
+    raise SystemExit(f"replay supports grasp, motion and perception, not {name!r}")
+
+
+def _strip(value: Any) -> Any:
+    """The decoded wire value with timing fields removed (maps walked recursively)."""
+    if isinstance(value, dict):
+        return {k: _strip(v) for k, v in value.items() if k not in TIMING_FIELDS}
+    if isinstance(value, list):
+        return [_strip(v) for v in value]
+    return value
+
+
+def _differences(old: Any, new: Any, path: str = "") -> list[str]:
+    """Paths where two decoded wire values differ (arrays compared to 1e-9)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        if set(old) != set(new):
+            return [f"{path}: keys {sorted(set(old) ^ set(new))}"]
+        out: list[str] = []
+        if {"dtype", "shape", "data"} <= set(old):
+            a = np.frombuffer(old["data"], old["dtype"]) if old["data"] else np.zeros(0)
+            b = np.frombuffer(new["data"], new["dtype"]) if new["data"] else np.zeros(0)
+            same = old["shape"] == new["shape"] and np.allclose(a, b, rtol=0, atol=1e-9)
+            return [] if same else [f"{path}: array differs"]
+        for k in old:
+            out += _differences(old[k], new[k], f"{path}.{k}")
+        return out
+    if isinstance(old, list) and isinstance(new, list):
+        if len(old) != len(new):
+            return [f"{path}: {len(old)} vs {len(new)} items"]
+        pairs = enumerate(zip(old, new, strict=True))
+        return [d for i, (a, b) in pairs for d in _differences(a, b, f"{path}[{i}]")]
+    return [] if old == new else [f"{path}: {old!r} -> {new!r}"[:200]]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dir", type=Path, help="directory written by profile_episode --record")
+    parser.add_argument("--service", default=K.GRASP, help="grasp, motion or perception")
+    parser.add_argument("--repeats", type=int, default=1, help="timed runs per request")
+    args = parser.parse_args()
+    requests = sorted(args.dir.glob(f"*-{args.service}-*.req"))
+    if not requests:
+        raise SystemExit(f"no recorded {args.service} requests in {args.dir}")
+    service = _service(args.service)
+    routes = {ep.name: (ep.request, ep.handler) for ep in service.endpoints()}
+    times: dict[str, list[float]] = {}
+    same = 0
+    for path in requests:
+        endpoint = path.stem.rsplit("-", 1)[-1]
+        request_type, handler = routes[endpoint]
+        request = codec.decode(path.read_bytes(), request_type)
+        best = float("inf")
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            reply = handler(request)
+            best = min(best, time.perf_counter() - t0)
+        times.setdefault(endpoint, []).append(best)
+        old = _strip(msgpack.unpackb(path.with_suffix(".rep").read_bytes()))
+        new = _strip(msgpack.unpackb(codec.encode(reply)))
+        diffs = _differences(old, new)
+        same += not diffs
+        if diffs:
+            print(f"{path.stem}: {len(diffs)} differences, first: {diffs[0]}")
+    for endpoint, ts in times.items():
+        print(f"{args.service}/{endpoint}: {len(ts)} calls, mean {statistics.mean(ts):.3f} s, "
+              f"median {statistics.median(ts):.3f} s, total {sum(ts):.2f} s")  # fmt: skip
+    print(f"same answers: {same}/{len(requests)}")
+    sys.exit(0 if same == len(requests) else 1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,217 @@
+"""Wire schemas: a msgspec mirror of every message type, and the way back to the dataclass.
+
+`protocol.codec` decodes in two passes. msgspec parses the MessagePack bytes straight into
+a mirror of the message (a `msgspec.Struct` per dataclass, built from its type hints) and
+checks every scalar in C: types, enum strings, tuple lengths, finite floats. Array fields
+mirror as `ArrayWire`, whose `data` is a `memoryview` into the received bytes, so no array
+is copied. The second pass (`Mirror.convert`) turns the mirror into the dataclass: arrays
+become NumPy views after their dtype, shape and size checks, nested structs are built,
+and the dataclasses' own invariants (`__post_init__`) run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import types
+import typing
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
+
+import msgspec
+import numpy as np
+
+ALLOWED_DTYPES = frozenset(
+    ["|b1", "|u1", "|i1", "<u2", "<i2", "<u4", "<i4", "<u8", "<i8", "<f2", "<f4", "<f8"]
+)
+MAX_ARRAY_BYTES = 1 << 30
+_FLOAT_MAX = 1.7976931348623157e308
+# NaN fails both bounds and inf fails one, so msgspec rejects both (see `codec._message`).
+FiniteFloat = Annotated[float, msgspec.Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]
+NON_FINITE_HINTS = (f">= {-_FLOAT_MAX}", f"<= {_FLOAT_MAX}")  # in msgspec's messages
+
+
+class ArrayWire(msgspec.Struct, forbid_unknown_fields=True):
+    """An array on the wire: dtype string, shape, little-endian C-order bytes (a view)."""
+
+    dtype: str
+    shape: list[Annotated[int, msgspec.Meta(ge=0)]]
+    data: memoryview
+
+
+class Bad(Exception):
+    """A field failed conversion; `path` grows outward as the error climbs the tree."""
+
+    def __init__(self, message: str, path: list[str] | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.path = path or []
+
+    def field(self) -> str:
+        """The dotted path from the message root, e.g. ``segments[0].times_s``."""
+        out = ""
+        for part in reversed(self.path):
+            out += part if part.startswith("[") or not out else f".{part}"
+        return out
+
+
+Convert = Callable[[Any], Any]
+
+
+def _identity(value: Any) -> Any:
+    return value
+
+
+def _array(meta: typing.Mapping[str, Any]) -> Convert:
+    """Converter of an `ArrayWire` into a read-only NumPy view, checked against `meta`."""
+    want_dtype = np.dtype(meta["dtype"]) if meta.get("dtype") else None
+    want_shape = meta.get("shape")
+
+    def convert(raw: ArrayWire) -> np.ndarray:
+        dtype, shape, data = raw.dtype, raw.shape, raw.data
+        if dtype not in ALLOWED_DTYPES:
+            raise Bad(f"dtype {dtype!r} not allowed (allowed: {sorted(ALLOWED_DTYPES)})")
+        if want_dtype is not None and np.dtype(dtype) != want_dtype:
+            raise Bad(f"dtype {dtype} where {want_dtype.str} is required")
+        if want_shape is not None and (
+            len(shape) != len(want_shape)
+            or any(w is not None and w != s for w, s in zip(want_shape, shape, strict=False))
+        ):
+            raise Bad(f"shape {shape} does not match {list(want_shape)}")
+        nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+        if nbytes != data.nbytes or nbytes > MAX_ARRAY_BYTES:
+            raise Bad(f"{data.nbytes} bytes of data for shape {shape} {dtype}")
+        arr = np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
+        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+            raise Bad("array contains NaN or inf")
+        return arr
+
+    return convert
+
+
+def _each(convert: Convert) -> Convert:
+    def each(items: list) -> list:
+        out = []
+        for i, item in enumerate(items):
+            try:
+                out.append(convert(item))
+            except Bad as bad:
+                bad.path.append(f"[{i}]")
+                raise
+        return out
+
+    return each
+
+
+def _values(convert: Convert) -> Convert:
+    def values(mapping: dict) -> dict:
+        out = {}
+        for key, item in mapping.items():
+            try:
+                out[key] = convert(item)
+            except Bad as bad:
+                bad.path.append(f"[{key!r}]")
+                raise
+        return out
+
+    return values
+
+
+def _optional(convert: Convert) -> Convert:
+    return lambda value: None if value is None else convert(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class Mirror:
+    """The wire schema of one dataclass and its converter back."""
+
+    cls: type
+    struct: type  # the msgspec.Struct that the bytes decode into
+    converters: tuple[tuple[str, Convert], ...]  # fields needing more than a copy
+    plain: tuple[str, ...]  # fields taken as msgspec decoded them
+
+    def convert(self, raw: Any) -> Any:
+        """The dataclass of a decoded mirror; raises `Bad` naming the field."""
+        values = {}
+        for name in self.plain:
+            value = getattr(raw, name)
+            if value is not msgspec.UNSET:
+                values[name] = value
+        for name, convert in self.converters:
+            value = getattr(raw, name)
+            if value is msgspec.UNSET:
+                continue
+            try:
+                values[name] = convert(value)
+            except Bad as bad:
+                bad.path.append(name)
+                raise
+        try:
+            return self.cls(**values)
+        except (TypeError, ValueError) as exc:
+            raise Bad(str(exc)) from exc
+
+
+def _field(tp: Any, meta: typing.Mapping[str, Any]) -> tuple[Any, Convert | None]:
+    """(mirror type, converter or None when msgspec's value is already the final one)."""
+    if tp is Any:
+        return Any, None
+    origin = get_origin(tp)
+    if origin in (Union, types.UnionType):
+        inner = [a for a in get_args(tp) if a is not type(None)]
+        if len(inner) != 1:
+            raise TypeError(f"unsupported union {tp}")
+        wire, convert = _field(inner[0], meta)
+        allows_none = type(None) in get_args(tp)
+        wire = (wire | None) if allows_none else wire
+        return wire, (_optional(convert) if convert and allows_none else convert)
+    if origin is Literal:
+        return tp, None
+    if tp is np.ndarray:
+        return ArrayWire, _array(meta)
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        mirror = mirror_of(tp)
+        return mirror.struct, mirror.convert
+    if origin is list:
+        wire, convert = _field(get_args(tp)[0], {})
+        return list[wire], (_each(convert) if convert else None)  # type: ignore[valid-type]
+    if origin is tuple:
+        parts = [_field(a, {}) if a is not Ellipsis else (Ellipsis, None) for a in get_args(tp)]
+        if any(c is not None for _, c in parts):
+            raise TypeError(f"tuples of arrays or structs are not supported: {tp}")
+        return tuple[tuple(w for w, _ in parts)], None  # type: ignore[misc]
+    if origin is dict:
+        key_type, value_type = get_args(tp)
+        key_wire, key_convert = _field(key_type, {})
+        wire, convert = _field(value_type, {})
+        if key_convert is not None:
+            raise TypeError(f"unsupported dict key type {key_type}")
+        return dict[key_wire, wire], (_values(convert) if convert else None)  # type: ignore[valid-type]
+    if tp is float:
+        return FiniteFloat, None
+    if tp in (int, str, bool, bytes):
+        return tp, None
+    raise TypeError(f"unsupported field type {tp}")
+
+
+@functools.cache
+def mirror_of(cls: type) -> Mirror:
+    """The (cached) wire mirror of dataclass `cls`."""
+    hints = typing.get_type_hints(cls)
+    fields: list[tuple[str, Any] | tuple[str, Any, Any]] = []
+    converters, plain = [], []
+    for f in dataclasses.fields(cls):
+        wire, convert = _field(hints[f.name], f.metadata)
+        has_default = f.default is not dataclasses.MISSING or (
+            f.default_factory is not dataclasses.MISSING
+        )
+        if has_default:
+            fields.append((f.name, wire | msgspec.UnsetType, msgspec.UNSET))
+        else:
+            fields.append((f.name, wire))
+        if convert is None:
+            plain.append(f.name)
+        else:
+            converters.append((f.name, convert))
+    struct = msgspec.defstruct(f"{cls.__name__}Wire", fields, kw_only=True)
+    return Mirror(cls, struct, tuple(converters), tuple(plain))
