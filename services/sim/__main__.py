@@ -11,10 +11,17 @@ from services.sim.service import SCENE_DIR, SimConfig, SimService
 def add_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", default="demo", help="scene name or .json path (default demo)")
     parser.add_argument("--scene-dir", type=Path, default=SCENE_DIR, help="where names resolve")
+    parser.add_argument(
+        "--no-sleep",
+        dest="sleep",
+        action="store_false",
+        help="simulate every body at every step (default: bodies at rest sleep)",
+    )
 
 
 def build(args: argparse.Namespace) -> SimService:
-    return SimService(SimConfig(scene=args.scene, scene_dir=args.scene_dir), args.instance)
+    config = SimConfig(scene=args.scene, scene_dir=args.scene_dir, sleep=args.sleep)
+    return SimService(config, args.instance)
 
 
 if __name__ == "__main__":

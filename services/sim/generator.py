@@ -231,7 +231,7 @@ def _settle(
         scene = Scene(
             "settling", 0, "", cfg.table, cfg.bin, TargetSpec(objects[0].id, "any"), objects
         )
-        sim = Simulator(scene, robot, *cfg.render_size_px)
+        sim = Simulator(scene, robot, *cfg.render_size_px, sleep=False)  # scenes as made
         sim.reset(OBSERVE_Q)
         sim.settle(cfg.settle_s)
         bad = _rejects(sim, items, alive, cfg)

@@ -29,12 +29,14 @@ class SimConfig:
         scene_dir: where scene names are looked up.
         width_px: camera image width [px].
         height_px: camera image height [px].
+        sleep: let bodies at rest sleep (`services.sim.world`); False simulates all.
     """
 
     scene: str = "demo"
     scene_dir: Path = SCENE_DIR
     width_px: int = 640
     height_px: int = 480
+    sleep: bool = True
 
 
 def resolve_scene(name: str, scene_dir: Path) -> Path:
@@ -62,7 +64,8 @@ class SimService(Service):
 
     def _load(self, scene: str) -> None:
         self.scene: Scene = load_scene(resolve_scene(scene, self.config.scene_dir))
-        self.sim = Simulator(self.scene, self.robot, self.config.width_px, self.config.height_px)
+        c = self.config
+        self.sim = Simulator(self.scene, self.robot, c.width_px, c.height_px, c.sleep)
         self.sim.reset(OBSERVE_Q)
 
     def endpoints(self) -> list[Endpoint]:

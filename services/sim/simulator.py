@@ -117,9 +117,16 @@ class Simulator:
         height: camera image height [pixels].
     """
 
-    def __init__(self, scene: Scene, robot: RobotModel, width: int = 640, height: int = 480):
+    def __init__(
+        self,
+        scene: Scene,
+        robot: RobotModel,
+        width: int = 640,
+        height: int = 480,
+        sleep: bool = True,
+    ):
         self.scene, self.robot = scene, robot
-        self.model = build_model(scene, robot)
+        self.model = build_model(scene, robot, sleep)
         self.data = mujoco.MjData(self.model)
         self._size = (width, height)
         self._camera: Camera | None = None

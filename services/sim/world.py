@@ -8,6 +8,13 @@ robot bit 1 and accepts only bit 0, so the robot never collides with itself (the
 own self-collision) but touches everything else.
 
 Geom groups: 0 static world, 1 object visuals, 2 robot, 3 hidden object collision pieces.
+
+Sleeping (MuJoCo's `mjENBL_SLEEP`, on by default): an object tree that has stayed below
+the sleep velocity tolerance for `mjMINAWAKE` steps is no longer integrated, and its whole
+contact island wakes when an awake body (the arm, a falling object) touches it. The arm
+is actuated and never sleeps. Clutter at rest then costs nothing while the arm moves: on
+two recorded episodes the sim's execution took 3.5x and 7.6x less time with the same
+held, binned and dropped objects at every step (`benchmarks/sim_sleep.py`).
 """
 
 from __future__ import annotations
@@ -282,8 +289,12 @@ def _add_actuators(spec: mujoco.MjSpec, robot: RobotModel) -> None:
     eq.data = np.array([0.0, 1.0, 0.0, 0.0, 0.0] + [0.0] * (len(eq.data) - 5))
 
 
-def build_spec(scene: Scene, robot: RobotModel) -> mujoco.MjSpec:
-    """The uncompiled world of `scene` with `robot` (callers may add to it before compiling)."""
+def build_spec(scene: Scene, robot: RobotModel, sleep: bool = True) -> mujoco.MjSpec:
+    """The uncompiled world of `scene` with `robot` (callers may add to it before compiling).
+
+    `sleep` lets bodies at rest sleep (see the module docstring); False simulates every
+    body at every step.
+    """
     spec = mujoco.MjSpec()
     spec.modelname = f"torc_{scene.name}"
     spec.compiler.degree = False  # joint ranges in [rad]
@@ -294,6 +305,8 @@ def build_spec(scene: Scene, robot: RobotModel) -> mujoco.MjSpec:
     opt.impratio = 10.0
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.iterations, opt.ls_iterations = 100, 50
+    if sleep:
+        opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 960
     spec.visual.map.znear, spec.visual.map.zfar = 0.01, 50.0
     _add_static_world(spec, scene)
@@ -303,6 +316,6 @@ def build_spec(scene: Scene, robot: RobotModel) -> mujoco.MjSpec:
     return spec
 
 
-def build_model(scene: Scene, robot: RobotModel) -> mujoco.MjModel:
+def build_model(scene: Scene, robot: RobotModel, sleep: bool = True) -> mujoco.MjModel:
     """Compile the MuJoCo model of `scene` with `robot` (timestep `TIMESTEP_S`)."""
-    return build_spec(scene, robot).compile()
+    return build_spec(scene, robot, sleep).compile()

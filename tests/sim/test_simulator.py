@@ -23,6 +23,7 @@ from services.sim.scene import (
     load_scene,
 )
 from services.sim.simulator import OBSERVE_Q, Simulator, TrajectorySegment
+from services.sim.world import object_body_name
 
 DEMO = Path(__file__).resolve().parents[2] / "data" / "scenes" / "demo.json"
 R_TOP_DOWN = np.diag([1.0, -1.0, -1.0])  # panda_hand z pointing down [world]
@@ -181,9 +182,17 @@ def test_physical_pick_and_place_in_bin(robot) -> None:
     assert out.tracking_error_max_rad < 0.1
 
 
+def _asleep(sim: Simulator, oid: int) -> bool:
+    body = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, object_body_name(oid))
+    return int(sim.data.body_awake[body]) == int(mujoco.mjtSleepState.mjS_ASLEEP)
+
+
 def test_pushed_off_table_is_dropped(robot) -> None:
-    """A box swept over the table edge by the closed hand ends up in dropped_ids."""
+    """A box swept over the table edge by the closed hand ends up in dropped_ids; it was
+    asleep at rest before the hand touched it (touching wakes it), the other box sleeps on."""
     sim = Simulator(_box_scene((1, (0.50, 0.37)), (2, (0.60, -0.2))), robot)
+    sim.settle(0.5)
+    assert _asleep(sim, 1) and _asleep(sim, 2)
     home = np.array(robot.spec.home_q)
     start = _ik(robot, (0.50, 0.25, 0.15), home)
     low = _ik(robot, (0.50, 0.25, 0.04), start)
@@ -201,6 +210,13 @@ def test_pushed_off_table_is_dropped(robot) -> None:
     assert out.in_bin_ids == ()
     assert sim.object_poses()[1][2, 3] < -0.5  # on the floor
     assert np.linalg.norm(sim.object_poses()[2][:2, 3] - (0.60, -0.2)) < 1e-3
+
+
+def test_without_sleep_every_body_stays_awake(robot) -> None:
+    """`sleep=False` simulates every body at every step, even at rest."""
+    sim = Simulator(_box_scene((1, (0.50, 0.37))), robot, sleep=False)
+    sim.settle(0.5)
+    assert not _asleep(sim, 1)
 
 
 def test_bad_segments_are_rejected(robot) -> None:
