@@ -13,8 +13,9 @@ Sleeping (MuJoCo's `mjENBL_SLEEP`, on by default): an object tree that has staye
 the sleep velocity tolerance for `mjMINAWAKE` steps is no longer integrated, and its whole
 contact island wakes when an awake body (the arm, a falling object) touches it. The arm
 is actuated and never sleeps. Clutter at rest then costs nothing while the arm moves: on
-two recorded episodes the sim's execution took 3.5x and 7.6x less time with the same
-held, binned and dropped objects at every step (`benchmarks/sim_sleep.py`).
+two recorded episodes the sim's execution took 5.7x and 3.1x less time with the same
+held, binned and dropped objects at every step (`benchmarks/sim_sleep.py`, outputs in
+`results/sim_sleep_*.txt`).
 """
 
 from __future__ import annotations
