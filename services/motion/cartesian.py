@@ -199,14 +199,14 @@ class CartesianPlanner:
         if goal_error_m > cfg.goal_tol_m:
             raise PlanningFailed("the Cartesian move stopped short of its goal", **evidence)
         dense = densify(q_path, cfg.check_step_rad)
-        for i, q_check in enumerate(dense):
-            if not self.collision.is_valid(q_check, scene):
-                raise PlanningFailed(
-                    "the Cartesian move collides",
-                    fraction_done=round(i / max(1, len(dense) - 1), 3),
-                    clearance_m=self.collision.diagnose(q_check, scene),
-                    **evidence,
-                )
+        i = self.collision.first_invalid(dense, scene)
+        if i is not None:
+            raise PlanningFailed(
+                "the Cartesian move collides",
+                fraction_done=round(i / max(1, len(dense) - 1), 3),
+                clearance_m=self.collision.diagnose(dense[i], scene),
+                **evidence,
+            )
         return CartesianPath(q_path, deviation_m, rotation_rad, time.perf_counter() - t0)
 
     def _tracking(

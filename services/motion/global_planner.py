@@ -3,7 +3,8 @@
 The state space is the 7-D box of the arm's joint limits; a state is valid when
 `RobotCollision.is_valid` accepts it against a `CollisionScene` (obstacle points in a
 cKDTree, the table, the bin, an attached object, self-collision). Edges are checked at
-a fixed joint-space resolution so the hand moves about 1 cm between checks.
+a fixed joint-space resolution so the hand moves about 1 cm between checks, all states of
+an edge in one batch (`BatchMotionValidator`, same states and answers as OMPL's own).
 
 Queries are reproducible: before each one, OMPL's seed generator is reseeded from a hash
 of the query (start, goal, obstacle points, clearances, attached object), so the same
@@ -25,6 +26,7 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from protocol.errors import ConfigError, InvalidRequest, PlanningFailed
+from services.motion.edge_check import BatchMotionValidator, state_array
 from services.motion.timing import densify
 from services.robot.collision import CollisionScene, RobotCollision
 from services.robot.model import RobotModel
@@ -150,8 +152,7 @@ class GlobalPlanner:
 
         def is_valid(state) -> bool:
             checks[0] += 1
-            q = np.fromiter((state[i] for i in range(7)), float, 7)
-            return self.collision.is_valid(q, scene)
+            return self.collision.is_valid(state_array(state, 7), scene)
 
         if self.config.seed:
             _seed_ompl(query_seed(start, goal, scene, self.config.seed))
@@ -167,13 +168,15 @@ class GlobalPlanner:
         info.setStateValidityCheckingResolution(
             self.config.check_resolution_rad / space.getMaximumExtent()
         )
+        edges = BatchMotionValidator(info, self.collision, scene)
+        info.setMotionValidator(edges)
         start_state, goal_state = space.allocState(), space.allocState()
         for i in range(7):
             start_state[i] = float(start[i])
             goal_state[i] = float(goal[i])
         setup.setStartAndGoalStates(start_state, goal_state)
         direct = densify(np.stack([start, goal]), self.config.check_resolution_rad)
-        if all(self.collision.is_valid(q, scene) for q in direct[1:-1]):
+        if self.collision.all_valid(direct[1:-1], scene):
             # The straight joint-space segment is free: no sampling, no detour.
             path = densify(np.stack([start, goal]), self.config.waypoint_step_rad)
             return JointPath(path, 0.0, 0.0, len(direct) - 2)
@@ -192,7 +195,7 @@ class GlobalPlanner:
                 goal_valid=True,
                 time_s=round(plan_time_s, 3),
                 time_limit_s=self.config.time_limit_s,
-                state_checks=checks[0],
+                state_checks=checks[0] + edges.state_checks,
                 margin_m=scene.margin_m,
             )
         path = setup.getSolutionPath()
@@ -207,7 +210,7 @@ class GlobalPlanner:
             densify(vertices, self.config.waypoint_step_rad),
             plan_time_s,
             simplify_time_s,
-            checks[0],
+            checks[0] + edges.state_checks,
         )
 
 

@@ -211,8 +211,12 @@ def attach(points_world: np.ndarray, T_world_hand: np.ndarray, voxel_m: float) -
 
 
 def _tree(clouds: list[np.ndarray]) -> cKDTree | None:
+    """One cKDTree over the non-empty `clouds`, or None. Sliding-midpoint splits without
+    compact nodes build in half the time and answer queries as fast (same answers)."""
     clouds = [c for c in clouds if len(c)]
-    return cKDTree(np.concatenate(clouds)) if clouds else None
+    if not clouds:
+        return None
+    return cKDTree(np.concatenate(clouds), balanced_tree=False, compact_nodes=False)
 
 
 def _apart_from(clouds: list[np.ndarray], target: np.ndarray, contact_m: float) -> list[np.ndarray]:

@@ -12,7 +12,6 @@ never exceeds the velocity limits.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,9 +132,12 @@ def densify(q_rad: np.ndarray, max_step_rad: float) -> np.ndarray:
         Waypoints [rad], (M, D), M >= N, containing every input row.
     """
     q_rad = np.asarray(q_rad, float)
-    rows = [q_rad[:1]]
-    for q0, q1 in itertools.pairwise(q_rad):
-        n = max(1, int(np.ceil(np.max(np.abs(q1 - q0)) / max_step_rad)))
-        s = np.linspace(0.0, 1.0, n + 1)[1:, None]
-        rows.append(q0 + s * (q1 - q0))
-    return np.concatenate(rows)
+    if len(q_rad) < 2:
+        return q_rad[:1].copy()
+    step = np.diff(q_rad, axis=0)
+    n = np.maximum(1, np.ceil(np.max(np.abs(step), axis=1) / max_step_rad).astype(np.intp))
+    seg = np.repeat(np.arange(len(n)), n)
+    j = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 1  # 1 .. n per segment
+    # As np.linspace(0, 1, n + 1)[1:]: j * (1 / n), the last one exactly 1.
+    s = np.where(j == n[seg], 1.0, j * (1.0 / n[seg]))[:, None]
+    return np.concatenate([q_rad[:1], q_rad[seg] + s * (q_rad[seg + 1] - q_rad[seg])])

@@ -9,6 +9,7 @@ from scipy.spatial import cKDTree
 
 from protocol.errors import InvalidRequest
 from services.robot.collision import (
+    BASE_LINKS,
     FINGER_LINKS,
     CollisionScene,
     RobotCollision,
@@ -110,3 +111,67 @@ def test_attached_object_moves_with_hand(robot, collision, home):
 def test_finger_tip_reach_matches_the_capsule_urdf(collision) -> None:
     """The finger capsules end 10.34 cm along the approach, 1.5 cm radius beyond that."""
     assert collision.finger_tip_m == pytest.approx(0.1034 + 0.015, abs=1e-4)
+
+
+def _exact_valid(collision, q, scene, points) -> bool:
+    """The reference check: every clearance measured against every point (no bounds)."""
+    a, b, radius = collision.capsules_world(q, scene.finger_m)
+    if collision.self_clearance(q, scene.finger_m) < scene.self_margin_m:
+        return False
+    keep = ~collision.link_mask(scene.exclude_links)
+    over_table = keep & ~np.isin(collision.capsule_links, list(BASE_LINKS))
+    lowest = np.minimum(a[over_table, 2], b[over_table, 2]) - radius[over_table]
+    if scene.table_z_m is not None and lowest.min() < scene.table_z_m + scene.table_margin_m:
+        return False
+    k = np.repeat(np.flatnonzero(keep), len(points))
+    p = np.tile(points, (int(keep.sum()), 1))
+    if np.min(segment_distances(a[k], b[k], p, p) - radius[k]) < scene.margin_m:
+        return False
+    if scene.attached_hand_m is None:
+        return True
+    T = fk_hand(collision.robot, q)
+    held = scene.attached_hand_m @ T[:3, :3].T + T[:3, 3]
+    gaps = np.linalg.norm(held[:, None, :] - points[None, :, :], axis=2)
+    return bool(gaps.min() >= scene.attached_radius_m + scene.margin_m)
+
+
+def test_batched_check_equals_the_exact_one_near_obstacles(robot, collision):
+    """Over 1500 configurations near a cluttered cloud, `valid_mask` accepts exactly the
+    configurations the exact all-points check accepts: the distance bounds never accept a
+    colliding one (conservative) and never reject a free one (the undecided are measured)."""
+    rng = np.random.default_rng(7)
+    q_reach = np.array([0.0, 0.35, 0.0, -2.1, 0.0, 2.4, 0.785])  # hand 15 cm over the boxes
+    T = fk_hand(robot, q_reach)
+    centres = T[:3, 3] + rng.uniform([-0.15, -0.15, -0.25], [0.15, 0.15, -0.1], (8, 3))
+    boxes = [c + rng.uniform(-0.04, 0.04, (150, 3)) for c in centres]
+    points = np.concatenate([*boxes, rng.uniform([0.2, -0.4, 0.0], [0.8, 0.4, 0.02], (400, 3))])
+    held = rng.uniform([-0.03, -0.03, 0.11], [0.03, 0.03, 0.2], (60, 3))  # between the fingers
+    scenes = [
+        CollisionScene(tree=cKDTree(points), margin_m=0.01, table_z_m=0.0),
+        CollisionScene(tree=cKDTree(points), margin_m=0.003, exclude_links=FINGER_LINKS),
+        CollisionScene(tree=cKDTree(points), margin_m=0.01, table_z_m=None, attached_hand_m=held),
+    ]
+    configs = q_reach + rng.normal(0.0, 1.0, (500, 7)) * rng.choice([0.05, 0.15, 0.4], (500, 1))
+    configs = np.clip(configs, robot.lower_rad, robot.upper_rad)
+    for scene in scenes:
+        fast = collision.valid_mask(configs, scene)
+        exact = np.array([_exact_valid(collision, q, scene, points) for q in configs])
+        assert 0.1 < exact.mean() < 0.9  # both kinds, many near the boundary
+        assert not np.any(fast & ~exact), "a colliding configuration was accepted"
+        assert np.array_equal(fast, exact)
+        singles = np.array([collision.is_valid(q, scene) for q in configs[:40]])
+        assert np.array_equal(singles, exact[:40])
+
+
+def test_first_invalid_and_all_valid_agree_with_the_mask(robot, collision):
+    """`first_invalid` names the first rejected row and `all_valid` is the mask's all()."""
+    home = np.array(robot.spec.home_q)
+    line = home + np.linspace(0.0, 1.0, 150)[:, None] * np.array([0, 0.5, 0, 0.6, 0, 0, 0])
+    hand_at = fk_hand(robot, line[100])[:3, 3]  # an obstacle point where row 100 has the hand
+    scene = CollisionScene(tree=cKDTree(hand_at[None]), margin_m=0.01, table_z_m=None)
+    mask = collision.valid_mask(line, scene)
+    assert mask[0] and not mask.all()
+    assert collision.first_invalid(line, scene, chunk=16) == int(np.argmin(mask))
+    assert not collision.all_valid(line, scene)
+    assert collision.all_valid(line[mask], scene)
+    assert collision.first_invalid(line[:0], scene) is None
