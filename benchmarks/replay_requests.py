@@ -99,8 +99,8 @@ def main() -> None:
             reply = handler(request)
             best = min(best, time.perf_counter() - t0)
         times.setdefault(endpoint, []).append(best)
-        old = _strip(msgpack.unpackb(path.with_suffix(".rep").read_bytes()))
-        new = _strip(msgpack.unpackb(codec.encode(reply)))
+        old = _strip(msgpack.unpackb(path.with_suffix(".rep").read_bytes(), strict_map_key=False))
+        new = _strip(msgpack.unpackb(codec.encode(reply), strict_map_key=False))
         diffs = _differences(old, new)
         same += not diffs
         if diffs:
