@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from protocol.errors import InvalidRequest
 
@@ -115,20 +116,28 @@ def object_clouds(
     valid = (depth_m > 0) & (depth_m < config.max_depth_m)
     pts_cam = backproject(np.where(valid, depth_m, 0.0), K)
     nrm_cam = organized_normals(pts_cam)
+    well_posed = valid & (np.einsum("ijk,ijk->ij", nrm_cam, nrm_cam) > 0.25)  # |n| > 0.5
     R, t = T_world_camera[:3, :3].astype(np.float32), T_world_camera[:3, 3].astype(np.float32)
+    labels = np.where(segmentation > 0, segmentation, 0)
+    boxes = ndimage.find_objects(labels)
+    height, width = segmentation.shape
     clouds = []
-    for oid in np.unique(segmentation):
+    for oid in np.unique(labels):
         if oid <= 0:
             continue
-        mask = segmentation == oid
-        vs, us = np.nonzero(mask)
-        bbox = (int(us.min()), int(vs.min()), int(us.max()), int(vs.max()))
-        core = _erode(mask, config.erode_px) & valid
-        core &= np.linalg.norm(nrm_cam, axis=-1) > 0.5
+        rows, cols = boxes[oid - 1]
+        # The box grown by one pixel (the mask's outside ring) erodes like the whole image.
+        crop = (
+            slice(max(rows.start - 1, 0), min(rows.stop + 1, height)),
+            slice(max(cols.start - 1, 0), min(cols.stop + 1, width)),
+        )
+        mask = labels[crop] == oid
+        bbox = (cols.start, rows.start, cols.stop - 1, rows.stop - 1)
+        core = _erode(mask, config.erode_px) & well_posed[crop]
         if not core.any():
-            core = mask & valid
-        p = pts_cam[core] @ R.T + t
-        n = nrm_cam[core] @ R.T
+            core = mask & valid[crop]
+        p = pts_cam[crop][core] @ R.T + t
+        n = nrm_cam[crop][core] @ R.T
         p, n = voxel_downsample(p, n, config.voxel_m)
         clouds.append(
             ObjectCloud(int(oid), int(mask.sum()), bbox, p.astype(np.float32), n.astype(np.float32))
