@@ -23,7 +23,9 @@ For a grasp of object `g`:
   lowest capsule (link7) ends 2.3 cm above the palm face, which the hand test already
   keeps above every point between the fingers.
 
-Link AABBs (from coal) against obstacle AABBs skip the octree query for far pairs.
+Link AABBs against obstacle AABBs skip the octree query for far pairs. A link's box is its
+capsule's exact box, computed from the joint placements; coal's own capsule AABB (the box
+of a rotated bounding box) is looser, so fewer pairs reach coal, with the same contacts.
 """
 
 from __future__ import annotations
@@ -66,7 +68,8 @@ class ArmTableCheck:
             for g in robot.capsules.geometryObjects
             if robot.model.frames[g.parentFrame].name not in exempt_links
         ]
-        self._joint = np.array([g.parentJoint for g in kept])
+        self._joints = sorted({g.parentJoint for g in kept})  # the joints carrying them
+        self._row = np.array([self._joints.index(g.parentJoint) for g in kept])
         self._p_joint = np.array([g.placement.translation for g in kept])  # centre in joint [m]
         self._axis_joint = np.array([g.placement.rotation[:, 2] for g in kept])
         self._radius = np.array([g.geometry.radius for g in kept])
@@ -77,13 +80,13 @@ class ArmTableCheck:
         """World z of the lowest capsule point [m] at arm joints `arm_q` [rad]."""
         model, data = self.robot.model, self._data
         pin.forwardKinematics(model, data, self.robot.full_q(arm_q, finger_m))
-        rot_z = np.array([data.oMi[j].rotation[2] for j in range(model.njoints)])  # (J, 3)
-        trans_z = np.array([data.oMi[j].translation[2] for j in range(model.njoints)])
-        centre_z = trans_z[self._joint] + np.einsum("ij,ij->i", rot_z[self._joint], self._p_joint)
-        axis_z = np.abs(np.einsum("ij,ij->i", rot_z[self._joint], self._axis_joint))
-        ring = np.where(
-            self._is_cylinder, self._radius * np.sqrt(np.clip(1 - axis_z**2, 0, 1)), self._radius
-        )
+        oMi = data.oMi
+        z_rows = np.array([oMi[j].homogeneous[2] for j in self._joints])  # world z rows (J, 4)
+        rot_z = np.ascontiguousarray(z_rows[self._row, :3])  # (capsules, 3)
+        centre_z = z_rows[self._row, 3] + np.einsum("ij,ij->i", rot_z, self._p_joint)
+        axis_z = np.abs(np.einsum("ij,ij->i", rot_z, self._axis_joint))
+        sin_sq = np.minimum(np.maximum(1.0 - axis_z * axis_z, 0.0), 1.0)  # sin^2 of the tilt
+        ring = np.where(self._is_cylinder, self._radius * np.sqrt(sin_sq), self._radius)
         return float(np.min(centre_z - self._half_len * axis_z - ring))
 
 
@@ -129,6 +132,16 @@ class ArmClearance:
         self._rigid = np.array(
             [robot.capsules.geometryObjects[i].parentJoint == hand_joint for i in self._index]
         )
+        self._order = sorted(range(len(self._index)), key=lambda k: self._rigid[k])
+        # Each capsule in its joint's frame: centre, axis [m] and half extents along it [m].
+        capsules = [robot.capsules.geometryObjects[i] for i in self._index]
+        self._joints = sorted({g.parentJoint for g in capsules})
+        self._row = np.array([self._joints.index(g.parentJoint) for g in capsules])
+        self._p_joint = np.array([g.placement.translation for g in capsules])
+        self._axis_joint = np.array([g.placement.rotation[:, 2] for g in capsules])
+        self._half_len = np.array([g.geometry.halfLength for g in capsules])
+        self._radius = np.array([g.geometry.radius for g in capsules])
+        self._moved: list[bool] = []  # links whose coal object is at the placed configuration
         self._request = coal.CollisionRequest()
         self._request.security_margin = margin_m
         self._margin_m = margin_m
@@ -180,25 +193,44 @@ class ArmClearance:
         return self._for_object[oid]
 
     def _place(self, arm_q: np.ndarray, finger_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Move the link objects to `arm_q` [rad]; their (L, 3) AABB corners [m]."""
+        """Forward kinematics at `arm_q` [rad]; the links' (L, 3) AABB corners grown by the
+        margin [m]. Their coal objects follow only when a test needs them (`_move`)."""
         model = self.robot.model
-        q = self.robot.full_q(arm_q, finger_m)
-        pin.forwardKinematics(model, self._data, q)
-        pin.updateGeometryPlacements(model, self._data, self.robot.capsules, self._geom_data)
-        lo, hi = np.empty((len(self._links), 3)), np.empty((len(self._links), 3))
-        for k, (i, obj) in enumerate(zip(self._index, self._links, strict=True)):
-            obj.setTransform(self._geom_data.oMg[i])
-            obj.computeAABB()
-            box = obj.getAABB()
-            lo[k], hi[k] = box.min_, box.max_
-        return lo - self._margin_m, hi + self._margin_m
+        pin.forwardKinematics(model, self._data, self.robot.full_q(arm_q, finger_m))
+        oMi = self._data.oMi
+        H = np.array([oMi[j].homogeneous for j in self._joints])[self._row]  # (L, 4, 4)
+        R = H[:, :3, :3]
+        centre = H[:, :3, 3] + np.einsum("lij,lj->li", R, self._p_joint)
+        axis = np.einsum("lij,lj->li", R, self._axis_joint)
+        # The capsule's box (both end spheres'), 10 um more than the margin so that no
+        # rounding or GJK tolerance drops a pair coal would find in contact.
+        half = (
+            np.abs(axis) * self._half_len[:, None] + (self._radius + self._margin_m + 1e-5)[:, None]
+        )
+        self._moved = [False] * (len(self._links) + 1)  # the last: geometry placements done
+        return centre - half, centre + half
 
-    def _touching(self, links: np.ndarray, g: int) -> int | None:
-        """The first link of `links` (IK-dependent ones first) colliding with obstacle `g`."""
-        for k in sorted(links, key=lambda k: self._rigid[k]):
-            result = coal.CollisionResult()
-            if coal.collide(self._links[k], self._objects[g], self._request, result):
-                return int(k)
+    def _move(self, k: int) -> None:
+        """Put link `k`'s coal object where the last `_place` put the link."""
+        if not self._moved[-1]:
+            model, capsules = self.robot.model, self.robot.capsules
+            pin.updateGeometryPlacements(model, self._data, capsules, self._geom_data)
+            self._moved[-1] = True
+        if not self._moved[k]:
+            self._links[k].setTransform(self._geom_data.oMg[self._index[k]])
+            self._moved[k] = True
+
+    def _touching(self, near: list[bool], g: int) -> int | None:
+        """The first link whose AABB is `near` obstacle `g` (IK-dependent links first) that
+        collides with it."""
+        for k in self._order:
+            if not near[k]:
+                continue
+            self._move(k)
+            if coal.collide(
+                self._links[k], self._objects[g], self._request, coal.CollisionResult()
+            ):
+                return k
         return None
 
     def check(self, oid: int, arm_qs: list[np.ndarray], finger_m: float) -> ArmContact:
@@ -218,10 +250,11 @@ class ArmClearance:
         for arm_q in arm_qs:
             lo, hi = self._place(np.asarray(arm_q, float), finger_m)
             near = np.all((lo[:, None] <= self._hi[None]) & (hi[:, None] >= self._lo[None]), axis=2)
-            for g in map(int, np.nonzero(near.any(axis=0) & (other | own))[0]):
+            near_links = near.T.tolist()  # per obstacle: whether each link's AABB meets it
+            for g in np.nonzero(near.any(axis=0) & (other | own))[0].tolist():
                 if other[g] and self._ids[g] <= found:
                     continue
-                k = self._touching(np.nonzero(near[:, g])[0], g)
+                k = self._touching(near_links[g], g)
                 if k is None:
                     continue
                 dependent |= not self._rigid[k]

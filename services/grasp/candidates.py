@@ -130,16 +130,20 @@ def _random_pairs(
     p_a, p_b = p_a[ia] + centre, p_b[ip] + centre
     mid = 0.5 * (p_a + p_b)
     order = np.argsort(-(quality + rng.uniform(0.0, 0.05, len(quality))), kind="stable")
+    # Greedy by rank: a pair is kept unless a kept one is near it and parallel to it.
+    ranked = order[: 50 * cfg.n_pairs]
+    ranked_mid, ranked_axis, cos_parallel = mid[ranked], d_hat[ranked], np.cos(np.deg2rad(20.0))
+    ruled_out = np.zeros(len(ranked), bool)  # by a kept pair
     chosen: list[int] = []
-    for k in order[: 50 * cfg.n_pairs]:
-        if chosen:
-            sep = np.linalg.norm(mid[chosen] - mid[k], axis=1)
-            parallel = np.abs(d_hat[chosen] @ d_hat[k]) > np.cos(np.deg2rad(20.0))
-            if np.any((sep < cfg.pair_separation_m) & parallel):
-                continue
-        chosen.append(int(k))
+    for rank, k in enumerate(ranked.tolist()):
+        if ruled_out[rank]:
+            continue
+        chosen.append(k)
         if len(chosen) == cfg.n_pairs:
             break
+        sep = np.linalg.norm(ranked_mid - mid[k], axis=1)
+        parallel = np.abs(ranked_axis @ d_hat[k]) > cos_parallel
+        ruled_out |= (sep < cfg.pair_separation_m) & parallel
     c = np.asarray(chosen, int)
     return _Pairs(
         mid=mid[c],

@@ -16,6 +16,7 @@ and beside its neighbours is left to the validator.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,8 +25,8 @@ from protocol.errors import ConfigError
 from services.grasp.candidates import Candidate
 from services.grasp.slab import (
     HandReach,
+    SlabCut,
     contour_quality,
-    cut,
     finite_points,
     hand_candidate,
     intervals,
@@ -99,12 +100,19 @@ def _top_centres(points: np.ndarray, config: FootprintConfig) -> tuple[np.ndarra
     return np.array(centres), radius
 
 
+@functools.cache
 def _axes(yaw: float, tilt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hand x, y (closing) and z (approach) for a closing-axis yaw and a tilt about it."""
+    """Hand x, y (closing) and z (approach) for a closing-axis yaw and a tilt about it.
+
+    The same few yaws and tilts recur for every object, so the (read-only) axes are cached.
+    """
     y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     side = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # y cross (0, 0, -1)
     z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * side
-    return np.cross(y, z), y, z
+    axes = (np.cross(y, z), y, z)
+    for axis in axes:
+        axis.setflags(write=False)
+    return axes
 
 
 def footprint_candidates(
@@ -135,10 +143,11 @@ def footprint_candidates(
     cos_cone = np.cos(np.deg2rad(config.contour_cone_deg))
     rows: list[tuple[float, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for centre in centres:
+        rel = points - centre  # `cut` about this centre, shared by all its axes
         for tilt in np.deg2rad(config.tilts_deg):
             for yaw in yaws:
                 x, y, z = _axes(float(yaw), float(tilt))
-                c = cut(points, centre, x, y, z)
+                c = SlabCut(rel @ x, rel @ y, rel @ z)
                 near = (np.abs(c.px) <= config.slab_half_m) & (
                     np.abs(c.py) <= config.max_shift_m + 0.5 * config.max_width_m
                 )

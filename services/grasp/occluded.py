@@ -27,6 +27,7 @@ the grid's own resolution.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,8 +95,9 @@ class OccludedRegions:
 class OcclusionRule:
     """Rule 4: the inflated, swept hand must hold no voxel of another object's region.
 
-    Only the voxels whose centres lie in the world-axis box around the hand's union box are
-    looked up in `group_grid` and tested, so the cost does not grow with the regions.
+    The voxels that may block a grasp of an object are listed once per object; at each pose
+    only those whose centres lie in the world-axis box around the hand's union box are put
+    in the hand frame and tested against its boxes.
 
     Args:
         hand: the validator's hand model (margin and sweep as for surface points).
@@ -115,7 +117,9 @@ class OcclusionRule:
         lo = np.minimum(lo.min(axis=0) - self.hand.margin_m, self.hand.gap_lo_m)
         hi = np.maximum(hi.max(axis=0) + self.hand.margin_m, self.hand.gap_hi_m)
         self._corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T
-        self._blocking: dict[int, np.ndarray] = {}
+        # Per object: the voxels that may block its grasps, (V, 3) indices (as floats) and
+        # centres [m], and (V,) their groups.
+        self._blocking: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def blockers(self, oid: int, T_world_hand: np.ndarray) -> frozenset[int]:
         """Ids of the objects whose region voxels lie in the hand at `T_world_hand`.
@@ -128,27 +132,50 @@ class OcclusionRule:
             The union of the occluder sets of the voxels inside the hand or between the
             fingers; empty without a volume.
         """
+        return self.blockers_of_poses(oid, [T_world_hand])[0]
+
+    def blockers_of_poses(
+        self, oid: int, T_world_hands: Sequence[np.ndarray] | np.ndarray
+    ) -> list[frozenset[int]]:
+        """`blockers` of each pose in turn, all poses' voxels tested together."""
         regions = self.regions
-        if not regions.sets:
-            return frozenset()
-        R, t = T_world_hand[:3, :3], T_world_hand[:3, 3]
-        corners = self._corners @ R.T + t
-        shape = np.array(regions.group_grid.shape)
-        first = np.ceil((corners.min(axis=0) - regions.origin_m) / regions.voxel_m - 0.5)
-        last = np.floor((corners.max(axis=0) - regions.origin_m) / regions.voxel_m - 0.5)
-        first, last = np.maximum(first, 0).astype(int), np.minimum(last, shape - 1).astype(int)
-        if np.any(last < first):
-            return frozenset()
-        if oid not in self._blocking:  # (nx, ny, nz): voxels that may block a grasp of oid
-            self._blocking[oid] = regions.blocking(oid)[regions.group_grid]
-        box = self._blocking[oid][
-            first[0] : last[0] + 1, first[1] : last[1] + 1, first[2] : last[2] + 1
+        n = len(T_world_hands)
+        if not regions.sets or n == 0:
+            return [frozenset()] * n
+        if oid not in self._blocking:  # voxels that may block oid: (V, 3) indices, centres
+            ijk = np.argwhere(regions.blocking(oid)[regions.group_grid])
+            group = regions.group_grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+            centres = regions.origin_m + (ijk + 0.5) * regions.voxel_m
+            self._blocking[oid] = (ijk.astype(float), centres, group)
+        voxels, centres, group = self._blocking[oid]
+        T = np.asarray(T_world_hands, float).reshape(n, 4, 4)
+        R, t = T[:, :3, :3], T[:, :3, 3]
+        corners = self._corners @ R.transpose(0, 2, 1) + t[:, None]  # (n, 8, 3) world [m]
+        first = np.ceil((corners.min(axis=1) - regions.origin_m) / regions.voxel_m - 0.5)
+        last = np.floor((corners.max(axis=1) - regions.origin_m) / regions.voxel_m - 0.5)
+        # Voxels in some pose's box first, then (pose, voxel) pairs in that pose's box.
+        some = ((voxels >= first.min(axis=0)) & (voxels <= last.max(axis=0))).all(axis=1)
+        voxels, centres, group = voxels[some], centres[some], group[some]
+        in_box = np.ones((n, len(voxels)), bool)
+        for axis in range(3):
+            index = voxels[:, axis]
+            in_box &= (index >= first[:, axis, None]) & (index <= last[:, axis, None])
+        pose, row = np.nonzero(in_box)  # by pose, then voxel
+        if len(pose) == 0:
+            return [frozenset()] * n
+        ends = np.cumsum(in_box.sum(axis=1)).tolist()
+        local = np.concatenate(  # (M, 3) voxel centres in the hand frame of their pose [m]
+            [
+                (centres[row[begin:end]] - t[k]) @ R[k]
+                for k, (begin, end) in enumerate(zip([0, *ends[:-1]], ends, strict=True))
+            ]
+        )
+        _, in_gap, in_body = self.hand.classify(np.ascontiguousarray(local.T))
+        hit = in_gap | in_body
+        stride = len(regions.sets)
+        pairs = np.unique(pose[hit] * stride + group[row[hit]])  # (pose, group), by pose
+        starts = np.searchsorted(pairs, np.arange(n + 1) * stride)
+        return [
+            frozenset().union(*(regions.sets[g % stride] for g in pairs[starts[k] : starts[k + 1]]))
+            for k in range(n)
         ]
-        ijk = np.argwhere(box) + first
-        if len(ijk) == 0:
-            return frozenset()
-        centres_t = (regions.origin_m + (ijk + 0.5) * regions.voxel_m).T
-        _, in_gap, in_body = self.hand.classify(R.T @ (centres_t - t[:, None]))
-        hit = ijk[in_gap | in_body]
-        groups = np.unique(regions.group_grid[hit[:, 0], hit[:, 1], hit[:, 2]])
-        return frozenset().union(*(regions.sets[g] for g in groups))

@@ -154,8 +154,10 @@ class GraspPlanner:
             base_seeds = seeds_toward(self.robot, points.mean(axis=0)) if len(points) else []
             seeds = base_seeds
             results: list[GraspResult] = []
-            for cand in candidates:
-                result = validator.validate(oid, cand, seeds)
+            # The hand-only checks need no IK seed: one batch over all candidates first.
+            hand = validator.geometry_statuses(oid, candidates)
+            for cand, cand_hand in zip(candidates, hand, strict=True):
+                result = validator.validate(oid, cand, seeds, cand_hand)
                 results.append(result)
                 if result.q_grasp_rad is not None:
                     seeds = [result.q_grasp_rad, *base_seeds]  # nearby grasps converge from here

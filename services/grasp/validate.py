@@ -4,7 +4,8 @@ The hand is the box model of `hand.py` at the pre-close opening, inflated by a m
 swept back to the pre-grasp pose so the straight approach is covered as well.
 
 Checks run cheap first: hand vs table, hand vs points (self collision / empty / blocked),
-hand vs other objects' occlusion regions (blocked, `occluded.py`), then IK of the grasp,
+hand vs other objects' occlusion regions (blocked, `occluded.py`) - these need no IK and
+run in `hand_check.py`, for all of an object's candidates at once - then IK of the grasp,
 the arm's capsules vs the table, IK of the pre-grasp, and the arm's links at both IK
 configurations vs the objects' points and regions (blocked or self collision,
 `arm_clearance.py`). An arm that touches an object the hand does not is first given other
@@ -20,6 +21,7 @@ between the fingers blocks the grasp.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -30,8 +32,9 @@ from protocol.messages.volume import OcclusionVolume
 from services.grasp.arm_clearance import ArmClearance, ArmTableCheck
 from services.grasp.candidates import Candidate
 from services.grasp.hand import HandModel
+from services.grasp.hand_check import HandCheck
 from services.grasp.occluded import OccludedRegions, OcclusionRule
-from services.robot.kinematics import solve_ik_multi
+from services.robot.kinematics import solve_ik
 from services.robot.model import RobotModel
 
 GraspStatus = Literal[
@@ -153,82 +156,83 @@ class GraspValidator:
         self.hand = HandModel.from_robot(
             robot, config.pre_close_opening_m, config.hand_margin_m, config.pregrasp_distance_m
         )
-        self._ids = sorted(points_by_id)
-        self._clouds = [np.asarray(points_by_id[i], float).reshape(-1, 3) for i in self._ids]
-        self._clouds_t = [np.ascontiguousarray(c.T) for c in self._clouds]
-        self._aabbs = np.array(
-            [
-                (c.min(axis=0), c.max(axis=0)) if len(c) else (np.full(3, np.inf),) * 2
-                for c in self._clouds
-            ]
-        )  # (K, 2, 3)
-        self._ball_centre, self._ball_radius = self.hand.bounding_ball()
-        self._corners = self.hand.swept_corners()
+        self._solved: dict[tuple[bytes, bytes], np.ndarray | None] = {}  # IK by pose, seed
         self._back = np.eye(4)  # grasp -> pre-grasp: back along the approach axis
         self._back[2, 3] = -config.pregrasp_distance_m
         self._arm = ArmTableCheck(robot, config.table_exempt_links)
         regions = OccludedRegions.of(occlusion)
-        self._occlusion = OcclusionRule(self.hand, regions)
+        self._hand_check = HandCheck(
+            self.hand,
+            points_by_id,
+            table_z,
+            config.table_margin_m,
+            config.min_points_between_pads,
+            OcclusionRule(self.hand, regions),
+        )
         self._clearance = ArmClearance(
             robot,
-            dict(zip(self._ids, self._clouds, strict=True)),
+            points_by_id,
             regions,
             config.arm_margin_m,
             config.arm_point_cell_m,
             config.clearance_exempt_links,
         )
 
-    def _near_points(self, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Points (3, n) and labels (n,) of objects whose box touches the hand's ball."""
-        closest = np.clip(centre, self._aabbs[:, 0], self._aabbs[:, 1])
-        near = np.nonzero(np.linalg.norm(closest - centre, axis=1) <= self._ball_radius)[0]
-        if len(near) == 0:
-            return np.zeros((3, 0)), np.zeros(0, int)
-        points = np.concatenate([self._clouds_t[k] for k in near], axis=1)
-        labels = np.concatenate([np.full(len(self._clouds[k]), self._ids[k]) for k in near])
-        return points, labels
-
     def geometry_status(
         self, oid: int, T_world_hand: np.ndarray
     ) -> tuple[GraspStatus, tuple[int, ...]]:
         """Hand vs table, surface points and occlusion regions, no IK: status and blockers."""
-        R, t = T_world_hand[:3, :3], T_world_hand[:3, 3]
-        if float(np.min(self._corners @ R[2])) + t[2] < self.table_z + self.config.table_margin_m:
-            return "table_collision", ()
-        points, labels = self._near_points(t + R @ self._ball_centre)
-        _, in_gap, in_body = self.hand.classify(R.T @ (points - t[:, None]))
-        own = labels == oid
-        if np.any(in_body & own):
-            return "self_collision", ()
-        if np.count_nonzero(in_gap & own) < self.config.min_points_between_pads:
-            return "empty", ()
-        blockers = {int(b) for b in labels[~own & (in_body | in_gap)]}
-        blockers |= self._occlusion.blockers(oid, T_world_hand)
-        return ("blocked" if blockers else "valid"), tuple(sorted(blockers))
+        return self._hand_check.statuses(oid, [T_world_hand])[0]
+
+    def geometry_statuses(
+        self, oid: int, candidates: Sequence[Candidate]
+    ) -> Sequence[tuple[GraspStatus, tuple[int, ...]]]:
+        """`geometry_status` of every candidate of object `oid`, in order (one batch)."""
+        return self._hand_check.statuses(oid, [c.T_world_hand for c in candidates])
 
     def _arm_clear(self, arm_q: np.ndarray) -> bool:
         lowest = self._arm.lowest_z(arm_q, 0.5 * self.hand.opening_m)
         return lowest >= self.table_z + self.config.arm_table_margin_m
 
+    def _solve(self, T_world_hand: np.ndarray, seeds: Sequence[np.ndarray]) -> np.ndarray | None:
+        """`solve_ik_multi` with each seed's solve remembered: later trials, the flip and the
+        pre-grasp retry the same pose from the same seeds."""
+        pose = T_world_hand.tobytes()
+        for q_seed in seeds:
+            key = (pose, np.asarray(q_seed, float).tobytes())
+            if key not in self._solved:
+                self._solved[key] = solve_ik(
+                    self.robot, T_world_hand, q_seed, max_iters=self.config.ik_max_iters
+                )
+            q = self._solved[key]
+            if q is not None:
+                return q
+        return None
+
     def _reach(
         self, T_try: np.ndarray, seeds: list[np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray] | GraspStatus:
         """Table-clear IK solutions (7,) of the grasp and its pre-grasp [rad], or why not."""
-        iters = self.config.ik_max_iters
-        q_grasp = solve_ik_multi(self.robot, T_try, seeds, max_iters=iters)
+        q_grasp = self._solve(T_try, seeds)
         if q_grasp is None:
             return "unreachable"
         if not self._arm_clear(q_grasp):
             return "table_collision"
         T_pre = T_try @ self._back
-        q_pre = solve_ik_multi(self.robot, T_pre, [q_grasp, *seeds], max_iters=iters)
+        q_pre = self._solve(T_pre, [q_grasp, *seeds])
         if q_pre is None:
             return "unreachable"
         if not self._arm_clear(q_pre):
             return "table_collision"
         return q_grasp, q_pre
 
-    def validate(self, oid: int, candidate: Candidate, seeds: list[np.ndarray]) -> GraspResult:
+    def validate(
+        self,
+        oid: int,
+        candidate: Candidate,
+        seeds: list[np.ndarray],
+        hand: tuple[GraspStatus, tuple[int, ...]] | None = None,
+    ) -> GraspResult:
         """Run all checks on one candidate of object `oid`, cheap ones first.
 
         IK solutions are tried for the pose and its 180 deg flip, each first from all
@@ -243,12 +247,13 @@ class GraspValidator:
             oid: id of the object the candidate grasps.
             candidate: the grasp hypothesis.
             seeds: IK seeds (7 joints [rad]) tried in order.
+            hand: the candidate's `geometry_status` when already known (a batch of them).
 
         Returns:
             The result with status, blocking ids and, when reachable, both IK solutions.
         """
         T = candidate.T_world_hand
-        status, blockers = self.geometry_status(oid, T)
+        status, blockers = self.geometry_status(oid, T) if hand is None else hand
         if status not in ("valid", "blocked"):
             return GraspResult(candidate, status, blockers, T, T @ self._back)
         poses = [T, T @ _FLIP_ABOUT_Z] if self.config.try_flipped else [T]

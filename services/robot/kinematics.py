@@ -8,12 +8,13 @@ takes about a millisecond. The solver state is shared per robot and is not threa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from services.robot.model import RobotModel
 
@@ -35,6 +36,7 @@ class _ArmChain:
     upper_rad: np.ndarray
     shoulder_world: np.ndarray  # joint 2 origin, fixed for any q [m]
     reach_m: float  # upper bound on |hand origin - shoulder| [m]
+    damping: np.ndarray  # (6, 6) DLS damping lambda^2 I, Fortran order for BLAS
 
 
 _CHAINS: dict[int, _ArmChain] = {}
@@ -66,6 +68,7 @@ def _chain(robot: RobotModel) -> _ArmChain:
         upper_rad=model.upperPositionLimit.copy(),
         shoulder_world=shoulder,
         reach_m=float(sum(offsets) + hand_offset),
+        damping=np.asfortranarray(_DAMPING_SQ * np.eye(6)),
     )
     _CHAINS[id(robot)] = chain
     return chain
@@ -89,8 +92,8 @@ def fk_hand(robot: RobotModel, arm_q: np.ndarray) -> np.ndarray:
 def hand_within_reach(robot: RobotModel, T_world_hand: np.ndarray, margin_m: float = 0.0) -> bool:
     """Cheap necessary condition for IK: the hand origin lies within the arm's reach sphere."""
     chain = _chain(robot)
-    distance_m = np.linalg.norm(np.asarray(T_world_hand)[:3, 3] - chain.shoulder_world)
-    return bool(distance_m <= chain.reach_m + margin_m)
+    distance_m = math.dist(np.asarray(T_world_hand)[:3, 3].tolist(), chain.shoulder_world.tolist())
+    return distance_m <= chain.reach_m + margin_m
 
 
 def solve_ik(
@@ -128,18 +131,21 @@ def solve_ik(
     lower = chain.lower_rad + limit_margin_rad
     upper = chain.upper_rad - limit_margin_rad
     target = pin.SE3(T_target[:3, :3], T_target[:3, 3])
-    p_target = T_target[:3, 3]
-    damping = _DAMPING_SQ * np.eye(6)
+    px, py, pz = T_target[:3, 3].tolist()
+    damping = chain.damping
     q = np.minimum(np.maximum(np.asarray(q_seed, float), lower), upper)
     best_err = np.inf
     best_iter = 0
     for it in range(max_iters):
-        pin.framesForwardKinematics(model, data, q)
-        current = data.oMf[fid]
+        # Forward kinematics of the joints and of the hand frame alone; the Jacobian's own
+        # pass below recomputes the joint placements it needs from q.
+        pin.forwardKinematics(model, data, q)
+        current = pin.updateFramePlacement(model, data, fid)
         err_local = pin.log6(current.actInv(target)).vector  # [v; w] in the hand frame
-        dp = p_target - current.translation
-        pos_err_m = float(np.sqrt(dp @ dp))
-        rot_err_rad = float(np.sqrt(err_local[3:] @ err_local[3:]))
+        cx, cy, cz = current.translation.tolist()
+        _, _, _, wx, wy, wz = err_local.tolist()
+        pos_err_m = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2)
+        rot_err_rad = math.sqrt(wx * wx + wy * wy + wz * wz)
         if pos_err_m < pos_tol_m and rot_err_rad < rot_tol_rad:
             return q
         total = pos_err_m + 0.1 * rot_err_rad
@@ -148,14 +154,18 @@ def solve_ik(
         elif it - best_iter > _STALL_ITERS:
             return None
         J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
-        _, y, info = lapack.dposv(J @ J.T + damping, err_local)
+        # J J^T + damping, upper triangle only: all that the Cholesky solve reads.
+        JJt_damped = blas.dsyrk(1.0, J, beta=1.0, c=damping)
+        _, y, info = lapack.dposv(JJt_damped, err_local, overwrite_a=1, overwrite_b=1)
         if info != 0:
             return None
-        dq = J.T @ y
-        step = float(np.abs(dq).max())
+        dq = np.dot(y, J)  # J^T y
+        dq_list = dq.tolist()
+        step = max(max(dq_list), -min(dq_list))
         if step > _MAX_STEP_RAD:
             dq *= _MAX_STEP_RAD / step
-        q = np.minimum(np.maximum(q + dq, lower), upper)
+        dq += q
+        q = np.minimum(np.maximum(dq, lower), upper)
     return None
 
 

@@ -131,3 +131,26 @@ def test_only_contacts_off_the_wrist_call_for_other_ik_solutions(robot) -> None:
     wrist_contact, arm_contact = on_wrist.check(1, [q], 0.04), on_arm.check(1, [q], 0.04)
     assert wrist_contact.blocking_ids == frozenset({2}) and not wrist_contact.ik_dependent
     assert arm_contact.blocking_ids == frozenset({2}) and arm_contact.ik_dependent
+
+
+def test_link_boxes_are_the_placed_capsules_boxes(robot) -> None:
+    """The link AABBs that gate the octree tests, computed from the joint placements, are the
+    boxes of each capsule as coal places it (both end spheres) grown by the margin, to 1e-5 m."""
+    margin_m = 0.003
+    clearance = ArmClearance(
+        robot, {}, OccludedRegions.none(), margin_m, 0.002, CONFIG.clearance_exempt_links
+    )
+    rng = np.random.default_rng(5)
+    for q in rng.uniform(robot.lower_rad, robot.upper_rad, (20, 7)):
+        lo, hi = clearance._place(q, 0.04)
+        for k, link in enumerate(clearance._links):
+            clearance._move(k)
+            M, capsule = link.getTransform(), link.collisionGeometry()
+            ends = M.getTranslation() + np.outer(
+                [-1.0, 1.0], capsule.halfLength * M.getRotation()[:, 2]
+            )
+            reach = capsule.radius + margin_m
+            np.testing.assert_allclose(lo[k], ends.min(axis=0) - reach, atol=1.1e-5)
+            np.testing.assert_allclose(hi[k], ends.max(axis=0) + reach, atol=1.1e-5)
+            assert np.all(lo[k] <= ends.min(axis=0) - reach)
+            assert np.all(hi[k] >= ends.max(axis=0) + reach)

@@ -90,3 +90,61 @@ def test_bad_pose_shape_raises(robot: RobotModel) -> None:
     """A target that is not 4 x 4 is a caller error."""
     with pytest.raises(ValueError, match="4, 4"):
         solve_ik(robot, np.eye(3), np.array(robot.spec.home_q))
+
+
+def _plain_dls(robot: RobotModel, T: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
+    """The damped least squares loop written plainly: full frame FK, the frame Jacobian with
+    its own FK, a dense damped normal matrix (the reference for `solve_ik`'s defaults)."""
+    from scipy.linalg import lapack
+
+    from services.robot.kinematics import _chain
+
+    if not hand_within_reach(robot, T, margin_m=1e-3):
+        return None
+    chain = _chain(robot)
+    model, data, fid = chain.model, chain.data, chain.hand_fid
+    lower, upper = chain.lower_rad + 0.01, chain.upper_rad - 0.01
+    target = pin.SE3(T[:3, :3], T[:3, 3])
+    q = np.minimum(np.maximum(np.asarray(q_seed, float), lower), upper)
+    best_err, best_iter = np.inf, 0
+    for it in range(200):
+        pin.framesForwardKinematics(model, data, q)
+        current = data.oMf[fid]
+        err = pin.log6(current.actInv(target)).vector
+        pos_err = float(np.linalg.norm(T[:3, 3] - current.translation))
+        rot_err = float(np.linalg.norm(err[3:]))
+        if pos_err < 1e-3 and rot_err < 1e-2:
+            return q
+        total = pos_err + 0.1 * rot_err
+        if total < 0.99 * best_err:
+            best_err, best_iter = total, it
+        elif it - best_iter > 12:
+            return None
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
+        _, y, info = lapack.dposv(J @ J.T + 1e-4 * np.eye(6), err)
+        if info != 0:
+            return None
+        dq = J.T @ y
+        step = float(np.abs(dq).max())
+        if step > 0.4:
+            dq *= 0.4 / step
+        q = np.minimum(np.maximum(q + dq, lower), upper)
+    return None
+
+
+def test_solve_ik_returns_the_plain_loops_joints_bit_for_bit(robot: RobotModel) -> None:
+    """solve_ik gives exactly the plain DLS loop's answer (same joints to the last bit, same
+    failures) from near and far seeds, so its shortcuts change no grasp or motion plan."""
+    rng = np.random.default_rng(13)
+    lower, upper = robot.lower_rad, robot.upper_rad
+    outcomes = []
+    for _ in range(40):
+        q_true = rng.uniform(lower + 0.1, upper - 0.1)
+        T = fk_hand(robot, q_true)
+        for q_seed in (q_true + rng.uniform(-0.3, 0.3, 7), rng.uniform(lower, upper)):
+            got, expected = solve_ik(robot, T, q_seed), _plain_dls(robot, T, q_seed)
+            outcomes.append(expected is not None)
+            assert (got is None) == (expected is None)
+            if got is not None:
+                assert np.array_equal(got, expected)
+    assert 0 < sum(outcomes) < len(outcomes)  # both successes and failures were compared
