@@ -84,7 +84,7 @@ def main() -> None:
     ]
     for label, b, n in rows:
         b_mean, n_mean = statistics.mean(b), statistics.mean(n)
-        ratio = f"{b_mean / n_mean:.2f}x" if n_mean > 0 else "-"
+        ratio = f"{b_mean / n_mean:.2f}x" if min(b_mean, n_mean) >= 0.005 else "-"
         print(f"{label:<14}{b_mean:>10.2f}{n_mean:>11.2f}{ratio:>8}")
     print(f"baseline {args.baseline}, scene {args.scene}, policy {args.policy}, "
           f"{args.seeds} seeds x {args.rounds} rounds; load {load_start:.1f} at start, "
