@@ -5,6 +5,8 @@ Compares, on an in-process router over TCP loopback:
 * typed: `Bus.call` of the sim's observe endpoint returning an `Observation`
   (codec encode + Zenoh query/reply + decode and validation);
 * raw get: a Zenoh get whose queryable replies the same number of raw bytes;
+* raw get, fresh reply: the same, but the queryable replies a new copy of the bytes each
+  time (what a service does: every reply is a new buffer);
 * raw put: a Zenoh put of the same bytes to a subscriber that answers with a 1-byte put
   (ping-pong), i.e. the plain pub/sub transport cost.
 
@@ -51,6 +53,10 @@ def main() -> None:
         q_raw = server.session.declare_queryable(
             "bench/raw", lambda q: q.reply("bench/raw", raw), complete=True
         )
+        source = bytearray(raw)
+        q_fresh = server.session.declare_queryable(
+            "bench/fresh", lambda q: q.reply("bench/fresh", bytes(source)), complete=True
+        )
         ack = threading.Event()
         sub_ack = client.session.declare_subscriber("bench/ack", lambda _s: ack.set())
         sub_big = server.session.declare_subscriber(
@@ -63,6 +69,10 @@ def main() -> None:
 
         def raw_get() -> None:
             for reply in client.session.get("bench/raw", timeout=10.0, **RELIABLE):
+                reply.ok.payload.to_bytes()
+
+        def raw_get_fresh() -> None:
+            for reply in client.session.get("bench/fresh", timeout=10.0, **RELIABLE):
                 reply.ok.payload.to_bytes()
 
         def raw_put() -> None:
@@ -90,6 +100,7 @@ def main() -> None:
         for name, fn in [
             ("typed Bus.call", typed),
             ("raw zenoh get", raw_get),
+            ("raw get, fresh", raw_get_fresh),
             ("raw zenoh put", raw_put),
         ]:
             fn()  # warm-up
@@ -109,7 +120,7 @@ def main() -> None:
         codec_s = med(encode_s) + med(decode_s)
         print(f"ratio typed Bus.call / raw zenoh get: {typed / raw_get:.2f}")
         print(f"ratio codec encode+decode / memcpy:   {codec_s / med(memcpy_s):.2f}")
-        for entity in (q_raw, sub_ack, sub_big):
+        for entity in (q_raw, q_fresh, sub_ack, sub_big):
             entity.undeclare()
         client.close()
         server.close()

@@ -3,42 +3,62 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 
-from services.bench.dataset import add_dataset_args, cmd_dataset
-from services.bench.runner import add_bench_args, cmd_bench
-from services.launch.demo import add_demo_args, cmd_demo
-from services.launch.up import (
-    add_router_args,
-    add_status_args,
-    add_up_args,
-    cmd_router,
-    cmd_status,
-    cmd_up,
-)
-
+# name -> (module, its run function, its argument function, one-line help). A command's
+# module is imported only when that command runs (or shows its own --help), so that
+# `torc --help` loads neither MuJoCo nor Zenoh.
 COMMANDS = {
-    "demo": (cmd_demo, add_demo_args, "run one episode on the bundled demo scene, headless"),
-    "up": (cmd_up, add_up_args, "start a router and every service, until Ctrl-C"),
-    "status": (cmd_status, add_status_args, "list live services and their health"),
-    "router": (cmd_router, add_router_args, "run a Zenoh router only (robot PC)"),
+    "demo": (
+        "services.launch.demo",
+        "cmd_demo",
+        "add_demo_args",
+        "run one episode on the bundled demo scene, headless",
+    ),
+    "up": (
+        "services.launch.up",
+        "cmd_up",
+        "add_up_args",
+        "start a router and every service, until Ctrl-C",
+    ),
+    "status": (
+        "services.launch.up",
+        "cmd_status",
+        "add_status_args",
+        "list live services and their health",
+    ),
+    "router": (
+        "services.launch.up",
+        "cmd_router",
+        "add_router_args",
+        "run a Zenoh router only (robot PC)",
+    ),
     "bench": (
-        cmd_bench,
-        add_bench_args,
+        "services.bench.runner",
+        "cmd_bench",
+        "add_bench_args",
         "run selection policies on the scene dataset; JSONL per episode, HTML report",
     ),
     "dataset": (
-        cmd_dataset,
-        add_dataset_args,
+        "services.bench.dataset",
+        "cmd_dataset",
+        "add_dataset_args",
         "generate cluttered scenes, prune them and keep those the ORACLE solves",
     ),
 }
 
 
+def _chosen(argv: list[str]) -> str | None:
+    """The command named in `argv` (its first word that is a command), if any."""
+    return next((a for a in argv if a in COMMANDS), None)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `torc` console script."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; osmesa/glfw do not work
+    argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(
         prog="torc",
         description="torc: retrieve a target object from clutter with a robot arm. "
@@ -46,8 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         "as its own process and talks MessagePack over Zenoh.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, (func, add_args, text) in COMMANDS.items():
-        module = sys.modules[func.__module__]
+    chosen = _chosen(argv)
+    for name, (module_name, run, add_args, text) in COMMANDS.items():
+        if name != chosen:
+            sub.add_parser(name, help=text, description=text)
+            continue
+        module = importlib.import_module(module_name)
         p = sub.add_parser(
             name,
             help=text,
@@ -55,8 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             epilog=getattr(module, "EPILOG", None),
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
-        add_args(p)
-        p.set_defaults(func=func)
+        getattr(module, add_args)(p)
+        p.set_defaults(func=getattr(module, run))
     args = parser.parse_args(argv)
     return args.func(args)
 
