@@ -156,12 +156,7 @@ class GlobalPlanner:
 
         if self.config.seed:
             _seed_ompl(query_seed(start, goal, scene, self.config.seed))
-        space = ob.RealVectorStateSpace(7)
-        bounds = ob.RealVectorBounds(7)
-        for i in range(7):
-            bounds.setLow(i, float(self._lower[i]))
-            bounds.setHigh(i, float(self._upper[i]))
-        space.setBounds(bounds)
+        space = joint_space(self._lower, self._upper)
         setup = og.SimpleSetup(space)
         setup.setStateValidityChecker(is_valid)
         info = setup.getSpaceInformation()
@@ -258,6 +253,17 @@ def _seed_ompl(seed: int) -> None:
         ou.RNG.setSeed(seed)
     finally:
         ou.setLogLevel(level)
+
+
+def joint_space(lower_rad: np.ndarray, upper_rad: np.ndarray) -> ob.RealVectorStateSpace:
+    """OMPL's 7-D joint space bounded by the joint limits [rad]."""
+    space = ob.RealVectorStateSpace(7)
+    bounds = ob.RealVectorBounds(7)
+    for i in range(7):
+        bounds.setLow(i, float(lower_rad[i]))
+        bounds.setHigh(i, float(upper_rad[i]))
+    space.setBounds(bounds)
+    return space
 
 
 def _shortcut(

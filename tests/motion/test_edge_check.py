@@ -7,6 +7,7 @@ import ompl.base as ob
 from scipy.spatial import cKDTree
 
 from services.motion.edge_check import BatchMotionValidator
+from services.motion.global_planner import joint_space
 from services.robot.collision import CollisionScene, RobotCollision
 from services.robot.model import load_robot
 
@@ -19,12 +20,7 @@ def test_batched_edges_answer_as_ompls_own_validator():
     xs, zs = np.meshgrid(np.arange(0.2, 0.7, 0.01), np.arange(0.2, 0.75, 0.01))
     wall = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1)
     scene = CollisionScene(tree=cKDTree(wall), margin_m=0.02)
-    space = ob.RealVectorStateSpace(7)
-    bounds = ob.RealVectorBounds(7)
-    for i in range(7):
-        bounds.setLow(i, float(robot.lower_rad[i]))
-        bounds.setHigh(i, float(robot.upper_rad[i]))
-    space.setBounds(bounds)
+    space = joint_space(robot.lower_rad, robot.upper_rad)
     info = ob.SpaceInformation(space)
     info.setStateValidityChecker(
         lambda s: collision.is_valid(np.array([s[i] for i in range(7)]), scene)
