@@ -8,6 +8,7 @@ import numpy as np
 from scipy import ndimage
 
 from protocol.errors import InvalidRequest
+from services.common.visibility import SEEN_MIN_PIXELS
 
 
 @dataclass(frozen=True)
@@ -17,13 +18,14 @@ class CloudConfig:
     Attributes:
         max_depth_m: returns beyond this are background [m].
         voxel_m: voxel size of the per-object downsampling [m]; 0 keeps every pixel.
-        min_pixels_visible: an object with fewer mask pixels counts as not visible.
+        min_pixels_visible: an object with fewer mask pixels in a 640x480 image counts as
+            not seen (`services.common.visibility`; scaled with the image area).
         erode_px: mask erosion before back-projection, to drop mixed-depth edge pixels.
     """
 
     max_depth_m: float = 3.0
     voxel_m: float = 0.004
-    min_pixels_visible: int = 30
+    min_pixels_visible: int = SEEN_MIN_PIXELS
     erode_px: int = 1
 
     def __post_init__(self) -> None:

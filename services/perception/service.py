@@ -11,6 +11,7 @@ from protocol import messages as m
 from services.common.service import Endpoint, Service
 from services.perception.boundaries import BoundaryConfig, mask_boundaries
 from services.perception.occlusion import OcclusionGrid, VolumeConfig
+from services.common.visibility import seen_min_pixels
 from services.perception.pointcloud import CloudConfig, object_clouds
 
 
@@ -88,7 +89,9 @@ class PerceptionService(Service):
             if len(c.points_world) > 0
         ]
         target = next((o for o in objects if o.object_id == request.target_id), None)
-        visible = target is not None and target.pixel_count >= self.config.min_pixels_visible
+        h, w = obs.depth_m.shape
+        need = seen_min_pixels(w, h, self.config.min_pixels_visible)
+        visible = target is not None and target.pixel_count >= need
         eye = obs.camera.T_world_camera[:3, 3]
         return m.SceneState(
             stamp_s=obs.stamp_s,

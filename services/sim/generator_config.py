@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from protocol.errors import ConfigError
+from services.common.visibility import HIDDEN_MAX_FRACTION
 from services.sim.scene import BinSpec, TableSpec
 
 # The deposit bin of data/scenes/demo.json (deeper and larger than `BinSpec`'s defaults).
@@ -42,7 +43,8 @@ class GeneratorConfig:
     max_penetration_m: float = 0.003  # object-object contact depth, above: rejected [m]
     max_speed_m_s: float = 0.02  # an object still moving faster after settling is rejected
     # --- target ---
-    max_visible_fraction: float = 0.3  # target's visible pixels / its pixels rendered alone
+    # Target's visible pixels / its pixels rendered alone (`services.common.visibility`).
+    max_visible_fraction: float = HIDDEN_MAX_FRACTION
     min_alone_pixels: int = 40  # an object must cover this many pixels alone to be a target
     render_size_px: tuple[int, int] = (320, 240)  # width, height of visibility renders
     # --- retries and the static world ---

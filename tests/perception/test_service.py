@@ -10,6 +10,7 @@ from protocol import messages as m
 from protocol.codec import decode, encode
 from protocol.messages.volume import FREE, OCCLUDED
 from services.perception.occlusion import VolumeConfig
+from services.perception.pointcloud import CloudConfig
 from services.perception.service import PerceptionService
 from tests.perception.test_pointcloud import looking_down
 from tests.protocol.samples import observation
@@ -28,8 +29,10 @@ def frame(target_pixels: int) -> m.Observation:
 
 
 def test_scene_state_lists_objects_and_target_visibility():
-    """Visible objects come back sorted with points; the target counts only when big enough."""
-    svc = PerceptionService()
+    """Visible objects come back sorted with points; the target counts only when big enough.
+
+    The seen threshold scales with the image area: 3000 px at 640x480 is 30 px here."""
+    svc = PerceptionService(config=CloudConfig(min_pixels_visible=3000))
     hidden = svc.perceive(m.PerceiveRequest(observation=frame(5), target_id=1))
     seen = svc.perceive(m.PerceiveRequest(observation=frame(200), target_id=1))
     assert [o.object_id for o in seen.objects] == [1, 2]

@@ -21,6 +21,7 @@ import numpy as np
 import trimesh
 
 from protocol.errors import InvalidRequest
+from services.common.visibility import EXPOSED_MIN_FRACTION, is_seen
 from services.grasp.planner import GraspPlanner, ObjectGrasps
 from services.robot import RobotModel
 from services.sim.camera import Camera
@@ -163,13 +164,13 @@ def resting_on(
 
 @dataclass(frozen=True)
 class VisibilityConfig:
-    """When the target counts as seen in a scratch render."""
+    """When the target counts as exposed in a scratch render (`services.common.visibility`)."""
 
     width_px: int = 320  # render size; perception's camera is 640x480 with the same view
     height_px: int = 240
     # Visible pixels over the pixels of the target rendered alone: perception needs a good
     # share of the target's top and front to find a grasp on a single view.
-    min_fraction: float = 0.5
+    min_fraction: float = EXPOSED_MIN_FRACTION
 
 
 class TrueVisibility:
@@ -200,16 +201,19 @@ class TrueVisibility:
         self.sim.place_objects(poses)
         return int(np.count_nonzero(self.camera.segmentation(self.sim.data) == target))
 
-    def fraction(self, poses: dict[int, np.ndarray], removed: frozenset[int], target: int) -> float:
-        """Visible share of the target once `removed` are gone (0 when it is out of view)."""
+    def _alone_pixels(self, poses: dict[int, np.ndarray], target: int) -> int:
         key = (target, np.asarray(poses[target]).tobytes())
         if key not in self._alone:
             self._alone[key] = self.pixels({target: poses[target]}, target)
-        alone = self._alone[key]
-        if alone == 0:
-            return 0.0
-        kept = {oid: T for oid, T in poses.items() if oid not in removed}
-        return self.pixels(kept, target) / alone
+        return self._alone[key]
+
+    def _kept_pixels(self, poses: dict[int, np.ndarray], removed: frozenset[int], target: int):
+        return self.pixels({oid: T for oid, T in poses.items() if oid not in removed}, target)
+
+    def fraction(self, poses: dict[int, np.ndarray], removed: frozenset[int], target: int) -> float:
+        """Visible share of the target once `removed` are gone (0 when it is out of view)."""
+        alone = self._alone_pixels(poses, target)
+        return self._kept_pixels(poses, removed, target) / alone if alone else 0.0
 
     def occluders(self, poses: dict[int, np.ndarray], target: int) -> set[int]:
         """Objects that cover some pixel of the target as seen alone."""
@@ -220,8 +224,12 @@ class TrueVisibility:
         return {int(i) for i in np.unique(covering)} - {0, target}
 
     def seen(self, poses: dict[int, np.ndarray], removed: frozenset[int], target: int) -> bool:
-        """Whether the target is visible enough once `removed` are gone."""
-        return self.fraction(poses, removed, target) >= self.config.min_fraction
+        """Whether the target is exposed once `removed` are gone: seen (as perception
+        defines it) and at least `min_fraction` of it visible."""
+        c, alone = self.config, self._alone_pixels(poses, target)
+        visible = self._kept_pixels(poses, removed, target)
+        exposed = alone > 0 and visible / alone >= c.min_fraction
+        return exposed and is_seen(visible, c.width_px, c.height_px)
 
     def close(self) -> None:
         self.camera.close()
