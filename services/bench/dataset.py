@@ -7,6 +7,10 @@ A scene is kept when the ORACLE retrieves the target in at least two picks; it i
 ``<out>/<name>.json`` with its generator version, seed and the ORACLE's pick counts. The
 kept scenes are the first `--count` seeds that pass, so a run is reproducible from
 `--first-seed` and `--count`. Every decision goes to ``<out>/dataset_log.jsonl``.
+
+`--no-oracle-filter` keeps each seed's scene by the generator's geometric rules alone
+(settled, physically consistent, a target mostly hidden from the camera): no pruning, no
+ORACLE episode, so no policy had a say in which scenes are in the split.
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ EPILOG = """examples:
   torc dataset --count 40 --out data/scenes                 the committed dataset
   torc dataset --count 200 --first-seed 1000 --out data/generated/split200
                                                             the larger split (not committed)
+  torc dataset --count 40 --first-seed 5000 --no-oracle-filter --out data/unfiltered
+                                                            the committed unfiltered split
 
 Each kept scene is written as OUT/clutter_<seed>.json; OUT/dataset_log.jsonl says why every
 seed was kept or pruned. The same --first-seed and --count give the same scenes.
@@ -54,6 +60,7 @@ class DatasetPlan:
         max_seeds: seeds tried at most before giving up.
         cells: cells running ORACLE episodes side by side.
         min_picks: the ORACLE must need at least this many picks with the real pipeline.
+        oracle_filter: False keeps scenes by the generator's geometric rules alone.
     """
 
     count: int
@@ -62,6 +69,7 @@ class DatasetPlan:
     max_seeds: int = 400
     cells: int = 2
     min_picks: int = 2
+    oracle_filter: bool = True
 
 
 class DatasetBuilder:
@@ -141,6 +149,25 @@ class DatasetBuilder:
         )  # fmt: skip
         return False
 
+    def unfiltered(self, stop: threading.Event) -> list[Path]:
+        """Keep every seed's scene that the generator can make, up to `count`; no ORACLE."""
+        plan = self.plan
+        for seed in range(plan.first_seed, plan.first_seed + plan.max_seeds):
+            if len(self.kept) >= plan.count or stop.is_set():
+                break
+            self.tried += 1
+            try:
+                scene = generate_scene(seed)
+            except ConfigError as exc:
+                failures = exc.evidence.get("failures", [])
+                self._note(seed, False, f"generator: {failures[-1] if failures else exc}")
+                continue
+            scene = dataclasses.replace(scene, provenance=Provenance(GENERATOR_VERSION))
+            self.kept[seed] = scene
+            save_scene(scene, plan.out_dir / f"{scene.name}.json")
+            self._note(seed, True, "geometric rules only (no ORACLE filter)")
+        return self.finish()
+
     def finish(self) -> list[Path]:
         """Keep the first `count` kept scenes (by seed), delete later extras; their paths."""
         seeds = sorted(self.kept)
@@ -154,6 +181,10 @@ def build_dataset(plan: DatasetPlan, stop: threading.Event, log=print) -> list[P
     """Build the dataset `plan` describes; returns the written scene files."""
     plan.out_dir.mkdir(parents=True, exist_ok=True)
     builder = DatasetBuilder(plan, log)
+    if not plan.oracle_filter:
+        paths = builder.unfiltered(stop)
+        log(f"[dataset] wrote {len(paths)} unfiltered scenes to {plan.out_dir}")
+        return paths
     log(f"[dataset] starting {plan.cells} cell(s); logs in {builder.candidates_dir / 'logs'}")
     manifest = bench_manifest(DEFAULT_MANIFEST)
     with CellPool(plan.cells, manifest, builder.candidates_dir / "logs", "dataset") as pool:
@@ -176,6 +207,10 @@ def add_dataset_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--min-picks", type=int, default=2, help="the ORACLE must need this many picks"
     )
+    parser.add_argument(
+        "--no-oracle-filter", dest="oracle_filter", action="store_false",
+        help="keep scenes by the generator's geometric rules alone (no pruning, no ORACLE run)",
+    )  # fmt: skip
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
@@ -186,6 +221,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     plan = DatasetPlan(
         count=args.count, out_dir=args.out, first_seed=args.first_seed,
         max_seeds=args.max_seeds, cells=args.cells, min_picks=args.min_picks,
+        oracle_filter=args.oracle_filter,
     )  # fmt: skip
     with stop_on_signals() as stop:
         try:
