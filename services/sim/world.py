@@ -4,8 +4,23 @@ The robot is built by walking the Pinocchio model of the shared URDF (`services.
 so body poses, inertias and collision meshes are the ones the planners use.
 
 Collision groups (contype / conaffinity bits): the world and the objects carry bit 0, the
-robot bit 1 and accepts only bit 0, so the robot never collides with itself (the planners
-own self-collision) but touches everything else.
+robot bit 1 and accepts both, so the arm touches the world, the objects and itself. Links
+joined by a joint never collide (MuJoCo's parent filter); the two fingers are excluded
+from each other, as the real gripper's fingers meet when it closes on nothing. The
+planners keep their own capsule model (`services.robot`); of 3000 random configurations
+the planner accepts 2478, and at 15 of those (0.6 %) link 7 touches link 5 in the
+simulator (`benchmarks/self_collision.py`, `results/self_collision.txt`).
+
+Contact friction: MuJoCo combines two geoms' friction by taking the larger one unless
+their `priority` differs, when the higher-priority geom's parameters are used. Objects
+carry priority 1, so a contact of an object with the finger pads, the table or the bin
+uses the object's own friction (the scene's coefficient, 0.5-1.0 in the dataset) and
+contact parameters; contacts between two objects take the larger of the two. Before, the
+pads' 2.0 decided every grasp whatever the object's friction.
+
+Gravity compensation stays exact on the arm's links and the hand (`gravcomp` 1): the
+Panda's controller compensates them from its identified model and the configured hand
+load. A held object is a separate body and is not compensated, as on the real robot.
 
 Geom groups: 0 static world, 1 object visuals, 2 robot, 3 hidden object collision pieces.
 
@@ -48,7 +63,11 @@ FINGER_DAMPING = 400.0  # [N s/m]: caps the closing speed near 70 / 400 = 0.18 m
 FINGER_ARMATURE = 0.5
 FINGER_CLOSED_CTRL_M = -0.01  # target below the joint limit: saturated force on objects > 8 mm
 FINGER_OPEN_CTRL_M = 0.04
-PAD_FRICTION = (2.0, 0.02, 0.0001)  # sliding, torsional, rolling [-]
+# Finger pad friction (sliding, torsional, rolling) [-]: used only against geoms without
+# priority (the table, the bin); against an object the object's friction applies.
+PAD_FRICTION = (1.0, 0.02, 0.0001)
+OBJECT_PRIORITY = 1  # objects' contact parameters win over the robot's and the world's
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 3  # bit 1; touches bit 0 (world, objects) and bit 1
 ROBOT_RGBA = (0.85, 0.85, 0.88, 1.0)
 
 
@@ -180,6 +199,7 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec) -> None:
             )
         g = body.add_geom(name=f"{body.name}_geom", type=kind, size=size, pos=(0, 0, half_h))
         g.rgba, g.friction, g.condim, g.group = obj.rgba, friction, 4, 1
+        g.priority = OBJECT_PRIORITY
         return
     vname = _add_trimesh(spec, f"{body.name}_visual", parts.visual)
     g = body.add_geom(name=f"{body.name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=vname)
@@ -188,6 +208,7 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec) -> None:
         cname = _add_trimesh(spec, f"{body.name}_col{k}", piece)
         c = body.add_geom(name=cname, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=cname)
         c.rgba, c.friction, c.condim, c.group = (0.5, 0.5, 0.5, 0.3), friction, 4, HIDDEN_GROUP
+        c.priority = OBJECT_PRIORITY
 
 
 def _add_robot(spec: mujoco.MjSpec, robot: RobotModel) -> None:
@@ -252,8 +273,9 @@ def _add_robot(spec: mujoco.MjSpec, robot: RobotModel) -> None:
             )
             g.friction, g.condim = PAD_FRICTION, 4
             g.solref, g.solimp = (0.01, 1.0), (0.95, 0.99, 0.001, 0.5, 2.0)
-        g.rgba, g.group, g.contype, g.conaffinity = ROBOT_RGBA, 2, 2, 1
+        g.rgba, g.group, g.contype, g.conaffinity = ROBOT_RGBA, 2, ROBOT_CONTYPE, ROBOT_CONAFFINITY
         g.mass = 0.0
+    spec.add_exclude(bodyname1="panda_leftfinger", bodyname2="panda_rightfinger")
     hand = pmodel.frames[robot.frame_id(robot.spec.hand_frame)].placement
     tcp = pmodel.frames[robot.frame_id(robot.spec.tcp_frame)].placement
     for name, placement in ((robot.spec.hand_frame, hand), (robot.spec.tcp_frame, tcp)):
