@@ -1,26 +1,34 @@
-"""One JSONL line per benchmark episode ("torc.bench.episode/1"), appended as episodes end.
+"""One JSONL line per benchmark episode ("torc.bench.episode/2"), appended as episodes end.
 
 A line is written whole and flushed before the next episode starts, so a crash loses at most
 the episodes in flight; `load_records` skips a torn last line and `finished_keys` tells a
-resumed run which (scene, policy, trial) episodes to skip.
+resumed run which (scene, policy, trial) episodes to skip. Lines of the older
+"torc.bench.episode/1" still load: they lack the disturbance counts and the initial-state
+hash, which take their defaults, and the record keeps its /1 schema so that statistics can
+tell "no disturbance" from "not measured".
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import string
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from protocol.errors import ConfigError
 
-SCHEMA = "torc.bench.episode/1"
+SCHEMA = "torc.bench.episode/2"
+SCHEMA_V1 = "torc.bench.episode/1"  # before disturbances and initial_state were recorded
+SCHEMAS = (SCHEMA_V1, SCHEMA)
 # Services whose time counts as computation (everything but the simulator, which renders and
 # plays the motion back: on a real arm that is execution, not thinking).
 COMPUTE_SERVICES = ("perception", "grasp", "policy", "motion")
 
 EpisodeKey = tuple[str, str, int]  # (scene, policy, trial)
+REQUIRED: Any = object()  # `_read` default: the field must be present
 
 
 @dataclass(frozen=True)
@@ -35,6 +43,8 @@ class StepTimes:
         service_s: wall time per service in this step [s] (sim, perception, grasp, policy,
             motion; a service not called in the step is absent).
         step_s: wall time of the whole step [s].
+        disturbed_ids: objects other than the picked one that moved more than the
+            simulator's disturbance threshold in this step, each once.
     """
 
     step: int
@@ -43,6 +53,7 @@ class StepTimes:
     outcome: str
     service_s: dict[str, float]
     step_s: float
+    disturbed_ids: tuple[int, ...] = ()
 
     @property
     def compute_s(self) -> float:
@@ -69,7 +80,12 @@ class EpisodeRecord:
         steps: per-step times.
         versions: torc, scene generator and library versions that produced the record.
         cell: namespace of the cell that ran it.
-        schema: record format.
+        disturbances: (step, object) events in which an object other than the picked one
+            moved more than the simulator's disturbance threshold [count].
+        initial_state: hex hash of the simulator state the episode started from (the scene
+            perturbed by the trial's seed: same seed, same hash); "" if not recorded.
+        schema: record format; SCHEMA_V1 for a loaded line that predates the two fields
+            above, which then hold their defaults and mean "not measured".
     """
 
     scene: str
@@ -86,6 +102,8 @@ class EpisodeRecord:
     steps: tuple[StepTimes, ...]
     versions: dict[str, str] = field(default_factory=dict)
     cell: str = ""
+    disturbances: int = 0
+    initial_state: str = ""
     schema: str = SCHEMA
 
     @property
@@ -97,45 +115,56 @@ class EpisodeRecord:
         """Computation time of the whole episode [s] (see `COMPUTE_SERVICES`)."""
         return sum(s.compute_s for s in self.steps)
 
+    @property
+    def measured_disturbances(self) -> bool:
+        """True when `disturbances` was measured (the record is not a /1 line)."""
+        return self.schema != SCHEMA_V1
+
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
     @classmethod
     def from_dict(cls, raw: Any) -> EpisodeRecord:
-        """Validate one parsed line; raises ConfigError naming the bad field."""
-        if not isinstance(raw, dict) or raw.get("schema") != SCHEMA:
-            raise ConfigError(f"not a {SCHEMA} record", got=str(raw)[:80])
-        try:
-            steps = tuple(
-                StepTimes(
-                    step=int(s["step"]),
-                    policy=str(s["policy"]),
-                    object_id=int(s["object_id"]),
-                    outcome=str(s["outcome"]),
-                    service_s={str(k): float(v) for k, v in s["service_s"].items()},
-                    step_s=float(s["step_s"]),
-                )
-                for s in raw["steps"]
+        """Validate one parsed line of either schema; raises ConfigError naming the bad field.
+
+        A /1 line takes the defaults for `disturbances`, `initial_state` and
+        `disturbed_ids`; a /2 line must carry them.
+        """
+        if not isinstance(raw, dict) or raw.get("schema") not in SCHEMAS:
+            raise ConfigError(
+                f"not a benchmark episode record (readable schemas: {', '.join(SCHEMAS)})",
+                got=str(raw)[:80],
             )
-            oracle = raw["oracle_picks"]
-            return cls(
-                scene=str(raw["scene"]),
-                policy=str(raw["policy"]),
-                trial=int(raw["trial"]),
-                seed=int(raw["seed"]),
-                success=bool(raw["success"]),
-                reason=str(raw["reason"]),
-                detail=str(raw["detail"]),
-                picks=int(raw["picks"]),
-                drops=int(raw["drops"]),
-                oracle_picks=None if oracle is None else int(oracle),
-                episode_s=float(raw["episode_s"]),
-                steps=steps,
-                versions={str(k): str(v) for k, v in raw.get("versions", {}).items()},
-                cell=str(raw.get("cell", "")),
-            )
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise ConfigError(f"bad {SCHEMA} record: {exc!r}", got=str(raw)[:80]) from exc
+        schema = raw["schema"]
+        # The fields added in /2 are required in a /2 line and take their defaults in a /1 one.
+        added = {"disturbances": 0, "initial_state": "", "disturbed_ids": ()}
+        if schema == SCHEMA:
+            added = dict.fromkeys(added, REQUIRED)
+        return cls(
+            scene=_read(raw, "scene", str),
+            policy=_read(raw, "policy", str),
+            trial=_read(raw, "trial", int),
+            seed=_read(raw, "seed", int),
+            success=_read(raw, "success", bool),
+            reason=_read(raw, "reason", str),
+            detail=_read(raw, "detail", str),
+            picks=_read(raw, "picks", int),
+            drops=_read(raw, "drops", int),
+            oracle_picks=_read(raw, "oracle_picks", lambda v: None if v is None else int(v)),
+            episode_s=_read(raw, "episode_s", float),
+            steps=_read(
+                raw,
+                "steps",
+                lambda v: tuple(
+                    _step(s, f"steps[{n}].", added["disturbed_ids"]) for n, s in enumerate(v)
+                ),
+            ),
+            versions=_read(raw, "versions", lambda v: {str(k): str(x) for k, x in v.items()}, {}),
+            cell=_read(raw, "cell", str, ""),
+            disturbances=_read(raw, "disturbances", _count, added["disturbances"]),
+            initial_state=_read(raw, "initial_state", _hex, added["initial_state"]),
+            schema=schema,
+        )
 
 
 def append_record(path: Path, record: EpisodeRecord) -> None:
@@ -185,3 +214,68 @@ def drop_torn_tail(path: Path) -> bool:
     with path.open("r+b") as f:
         f.truncate(data.rfind(b"\n") + 1)
     return True
+
+
+def _read(
+    raw: dict, name: str, convert: Callable[[Any], Any], default: Any = REQUIRED, where: str = ""
+) -> Any:
+    """`convert(raw[name])`, or `default` when the field is absent and not REQUIRED.
+
+    Raises:
+        ConfigError: the field is missing and required, or does not convert; the message
+            and the `field` evidence name it as ``where + name`` (``steps[2].step_s``).
+    """
+    path = where + name
+    if name not in raw:
+        if default is REQUIRED:
+            raise ConfigError(f"episode record lacks field {path!r}", field=path)
+        return default
+    try:
+        return convert(raw[name])
+    except ConfigError:
+        raise  # a step's field, already named
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(
+            f"episode record field {path!r}: {exc}", field=path, got=str(raw[name])[:80]
+        ) from exc
+
+
+def _step(raw: Any, where: str, disturbed_default: Any) -> StepTimes:
+    """One entry of `steps`; `where` ("steps[n].") prefixes the field names in errors."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"episode record field {where[:-1]!r} is not an object", field=where[:-1])
+    return StepTimes(
+        step=_read(raw, "step", int, where=where),
+        policy=_read(raw, "policy", str, where=where),
+        object_id=_read(raw, "object_id", int, where=where),
+        outcome=_read(raw, "outcome", str, where=where),
+        service_s=_read(
+            raw, "service_s", lambda v: {str(k): float(x) for k, x in v.items()}, where=where
+        ),
+        step_s=_read(raw, "step_s", float, where=where),
+        disturbed_ids=_read(raw, "disturbed_ids", _object_ids, disturbed_default, where=where),
+    )
+
+
+def _count(value: Any) -> int:
+    """A non-negative integer, not a bool or a float."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"need a non-negative integer, got {value!r}")
+    return value
+
+
+def _hex(value: Any) -> str:
+    """A hex digest, or "" for "not recorded"."""
+    if not isinstance(value, str) or not set(value) <= set(string.hexdigits):
+        raise ValueError(f"need a hex string, got {value!r}")
+    return value
+
+
+def _object_ids(value: Any) -> tuple[int, ...]:
+    """Distinct positive object ids (0 means "no object" and is never disturbed)."""
+    if not isinstance(value, list | tuple):
+        raise TypeError(f"need a list of object ids, got {value!r}")
+    ids = tuple(_count(v) for v in value)
+    if 0 in ids or len(set(ids)) != len(ids):
+        raise ValueError(f"need distinct positive object ids, got {list(ids)}")
+    return ids

@@ -1,7 +1,7 @@
-"""The paper's evaluation as pictures and a page: four plots and one HTML report per run.
+"""The paper's evaluation as one HTML page per run, and the CLI that writes it.
 
-The numbers come from `stats.py`. ORACLE plans from privileged simulator state, so it is
-drawn as a reference line or grey, never as one of the methods.
+The numbers come from `stats.py` and `paired.py`, the figures from `plots.py`. ORACLE plans
+from privileged simulator state, so its rows are grey and labelled a reference bound.
 Run as ``python -m services.bench.report RUN_DIR``.
 """
 
@@ -16,118 +16,42 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure  # no pyplot: no backend, no global figure registry
-from matplotlib.ticker import MaxNLocator
 
 from protocol.errors import ConfigError
+from services.bench.bootstrap import RESAMPLES, SEED
+from services.bench.paired import (
+    COMPARISON_COLUMNS,
+    COMPARISON_NOTE,
+    PairedComparison,
+    compare_all,
+    comparison_rows,
+)
+from services.bench.plots import plot_compute_time, plot_drop_rate, plot_picks, plot_success_rate
 from services.bench.records import EpisodeRecord, load_records
 from services.bench.stats import (
     COLUMNS,
+    HARM_COLUMNS,
+    INTERVAL_NOTE,
     MISSING,
     ORACLE,
     ORACLE_NOTE,
-    Interval,
     PolicySummary,
-    by_policy,
+    harm_rows,
+    markdown,
     markdown_table,
     policy_label,
     summarize,
     summary_rows,
 )
 
-
-def _tick(policy: str) -> str:
-    return f"{policy}\n(reference)" if policy == ORACLE else policy
-
-
-def _figure(title: str, ylabel: str) -> tuple[Figure, Axes]:
-    fig = Figure(figsize=(7.0, 4.2), dpi=100, layout="constrained")
-    ax = fig.subplots()
-    ax.set_title(title)
-    ax.set_xlabel("policy")
-    ax.set_ylabel(ylabel)
-    ax.grid(axis="y", alpha=0.3)
-    return fig, ax
-
-
-def _rate_bars(ax: Axes, bars: Sequence[tuple[str, float, Interval]]) -> None:
-    """One bar per (policy, rate, ci95) in [%], its 95 % interval and its value above it."""
-    for i, (policy, rate, (lo, hi)) in enumerate(bars):
-        color = "0.7" if policy == ORACLE else f"C{i}"
-        err = [[100 * (rate - lo)], [100 * (hi - rate)]]
-        ax.bar(i, 100 * rate, yerr=err, capsize=5, color=color)
-        ax.text(i, 100 * hi + 1.5, f"{100 * rate:.0f}%", ha="center", va="bottom")
-    ax.set_xticks(range(len(bars)), [_tick(p) for p, _, _ in bars])
-    ax.set_ylim(0, 110)
-
-
-def plot_success_rate(records: Sequence[EpisodeRecord], out_dir: Path) -> Path:
-    """Success-rate bars with 95 % CI per policy, ORACLE as a dashed reference line."""
-    summaries = summarize(records)
-    fig, ax = _figure("Target retrieval success", "success rate [%]")
-    _rate_bars(
-        ax, [(s.policy, s.success_rate, s.success_ci95) for s in summaries if not s.is_oracle]
-    )
-    oracle = [s for s in summaries if s.is_oracle]
-    if oracle:
-        rate = 100 * oracle[0].success_rate
-        ax.axhline(rate, ls="--", color="k", label="ORACLE (reference bound)")
-        ax.legend(loc="best")
-    return _save(fig, out_dir / "success_rate.png")
-
-
-def plot_drop_rate(records: Sequence[EpisodeRecord], out_dir: Path) -> Path:
-    """Share of episodes with a non-target drop per policy, with 95 % CI."""
-    summaries = summarize(records)
-    fig, ax = _figure("Episodes with a non-target object dropped", "drop rate [%]")
-    _rate_bars(ax, [(s.policy, s.drop_rate, s.drop_ci95) for s in summaries])
-    return _save(fig, out_dir / "drop_rate.png")
-
-
-def _boxes(ax: Axes, data: dict[str, list[float]]) -> None:
-    ax.boxplot(list(data.values()), tick_labels=[_tick(p) for p in data])
-
-
-def plot_picks(records: Sequence[EpisodeRecord], out_dir: Path) -> Path:
-    """Picks of successful episodes per policy (ORACLE as reference), box plot."""
-    fig, ax = _figure("Picks per successful episode", "picks [count]")
-    won = {p: [float(r.picks) for r in eps if r.success] for p, eps in by_policy(records).items()}
-    won = {p: v for p, v in won.items() if v}  # a policy without a success has no box
-    if won:
-        _boxes(ax, won)
-    else:
-        ax.text(0.5, 0.5, "no successful episodes", ha="center", transform=ax.transAxes)
-    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-    return _save(fig, out_dir / "picks.png")
-
-
-def plot_compute_time(records: Sequence[EpisodeRecord], out_dir: Path) -> Path:
-    """Computation time per episode per policy, box plot; log axis past two decades."""
-    fig, ax = _figure("Computation time per episode", "computation time [s]")
-    data = {p: [r.compute_s for r in eps] for p, eps in by_policy(records).items()}
-    _boxes(ax, data)
-    positive = [v for vs in data.values() for v in vs if v > 0]
-    if positive and max(positive) / min(positive) > 100:
-        ax.set_yscale("log")
-    return _save(fig, out_dir / "compute_time.png")
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)  # a bare Figure is freed with its last reference: nothing to close
-    return path
-
-
-PLOTS = (
-    (
-        plot_success_rate,
-        "Success rate per policy with Wilson 95 % intervals; the dashed line is ORACLE.",
-    ),
-    (plot_picks, "Picks per successful episode (box: quartiles, whiskers: 1.5 IQR)."),
-    (plot_compute_time, "Computation time per episode (perception, grasp, policy, motion) [s]."),
-    (plot_drop_rate, "Share of episodes in which a non-target object fell off the table."),
-)
+CAPTIONS = {
+    "success": "Success rate per policy with scene-bootstrap 95 % intervals; the dashed line "
+    "is ORACLE.",
+    "picks": "Picks per successful episode (box: quartiles, whiskers: 1.5 IQR).",
+    "compute": "Computation time per episode (perception, grasp, policy, motion) [s].",
+    "drops": "Share of episodes in which a non-target object fell off the table, with "
+    "scene-bootstrap 95 % intervals.",
+}
 CSS = (
     "body{font-family:sans-serif;max-width:72em;margin:2em auto;padding:0 1em}"
     "table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:.3em .6em}"
@@ -186,6 +110,8 @@ def write_report(
     out_dir: Path,
     title: str = "torc benchmark",
     notes: list[str] | None = None,
+    resamples: int = RESAMPLES,
+    seed: int = SEED,
 ) -> Path:
     """Write the four plots and `report.html` into `out_dir`.
 
@@ -194,6 +120,8 @@ def write_report(
         out_dir: folder for the report (created if missing); images sit beside the page.
         title: page title.
         notes: free lines listed at the end of the page (setup, caveats).
+        resamples: scene-bootstrap draws for every interval and comparison.
+        seed: bootstrap seed; the same records and seed give the same page.
 
     Returns:
         The path of `report.html`.
@@ -201,19 +129,33 @@ def write_report(
     Raises:
         ValueError: `records` is empty.
     """
-    summaries = summarize(records)
+    summaries = summarize(records, resamples, seed)
+    comparisons = compare_all(records, resamples, seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     oracle = [s.is_oracle for s in summaries]
     reasons = list(dict.fromkeys(k for s in summaries for k in s.reasons))
     services = sorted({k for s in summaries for k in s.service_per_step_s})
     esc = html.escape
+    facts = [
+        *_run_facts(records, summaries),
+        f"scene bootstrap: {resamples} resamples, seed {seed}",
+    ]
     parts = [
         f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{esc(title)}</title>",
         f"<style>{CSS}</style></head><body>\n<h1>{esc(title)}</h1>",
-        "<ul>" + "".join(f"<li>{esc(f)}</li>" for f in _run_facts(records, summaries)) + "</ul>",
+        "<ul>" + "".join(f"<li>{esc(f)}</li>" for f in facts) + "</ul>",
         "<h2>Summary</h2>",
         _html_table(COLUMNS, summary_rows(summaries), oracle),
+        f"<p>{esc(INTERVAL_NOTE)}</p>",
         f"<p>Picks are counted over successful episodes only. {esc(ORACLE_NOTE)}</p>",
+        "<h2>Drops and disturbances</h2>",
+        _html_table(HARM_COLUMNS, harm_rows(summaries), oracle),
+        "<p>A drop is a non-target object that fell off the table; a disturbance is a (step, "
+        "object) event in which an object other than the picked one moved more than the "
+        "simulator's threshold. Disturbances are a dash for records that did not measure them "
+        "(schema torc.bench.episode/1).</p>",
+        "<h2>Paired comparisons</h2>",
+        *_comparison_section(comparisons),
         "<h2>End reasons</h2>",
         _html_table(
             ["policy", *reasons],
@@ -233,12 +175,17 @@ def write_report(
         "the others are computation.</p>",
         "<h2>Figures</h2>",
     ]
-    for plot, caption in PLOTS:
-        name = plot(records, out_dir).name
-        parts.append(
-            f"<figure><img src='{esc(name)}' alt='{esc(caption)}'>"
-            f"<figcaption>{esc(caption)}</figcaption></figure>"
-        )
+    figures = [
+        (plot_success_rate(summaries, out_dir), CAPTIONS["success"]),
+        (plot_picks(records, out_dir), CAPTIONS["picks"]),
+        (plot_compute_time(records, out_dir), CAPTIONS["compute"]),
+        (plot_drop_rate(summaries, out_dir), CAPTIONS["drops"]),
+    ]
+    parts += [
+        f"<figure><img src='{esc(path.name)}' alt='{esc(caption)}'>"
+        f"<figcaption>{esc(caption)}</figcaption></figure>"
+        for path, caption in figures
+    ]
     parts += [
         "<h2>Per scene</h2>",
         "<p>Per policy: successes/episodes · median picks of the successful episodes.</p>",
@@ -254,11 +201,33 @@ def write_report(
     return path
 
 
+def _comparison_section(comparisons: Sequence[PairedComparison]) -> list[str]:
+    """The paired-comparison table and its note; ORACLE's pairs are grey."""
+    if not comparisons:
+        return ["<p>No two policies ran a common (scene, trial): nothing to pair.</p>"]
+    reference = [ORACLE in (c.policy, c.baseline) for c in comparisons]
+    return [
+        _html_table(COMPARISON_COLUMNS, comparison_rows(comparisons), reference),
+        f"<p>{html.escape(COMPARISON_NOTE)}</p>",
+    ]
+
+
+def markdown_summary(
+    records: Sequence[EpisodeRecord], resamples: int = RESAMPLES, seed: int = SEED
+) -> str:
+    """The tables the CLI prints: summary, drops and disturbances, paired comparisons."""
+    tables = [markdown_table(summarize(records, resamples, seed))]
+    comparisons = compare_all(records, resamples, seed)
+    if comparisons:
+        tables.append(markdown(COMPARISON_COLUMNS, comparison_rows(comparisons)))
+    return "\n\n".join(tables)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Report on RUN_DIR/episodes.jsonl; 2 if it is missing, empty or malformed."""
     parser = argparse.ArgumentParser(
         prog="python -m services.bench.report",
-        description="Turn a benchmark run's episodes.jsonl into a summary table, four PNG "
+        description="Turn a benchmark run's episodes.jsonl into summary tables, four PNG "
         "plots and report.html, all written into the run folder.",
     )
     parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="folder with episodes.jsonl")
@@ -266,19 +235,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--note", action="append", default=[], help="a line for the page's notes (repeat for more)"
     )
+    parser.add_argument(
+        "--resamples", type=int, default=RESAMPLES, help=f"bootstrap draws (default {RESAMPLES})"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=SEED, help=f"scene-bootstrap seed (default {SEED})"
+    )
     args = parser.parse_args(argv)
+    if args.resamples < 1:
+        parser.error(f"--resamples must be >= 1, got {args.resamples}")
     path = args.run_dir / "episodes.jsonl"
     if not path.is_file():
         print(f"no episodes file at {path} (is RUN_DIR a benchmark run folder?)", file=sys.stderr)
         return 2
     try:
         records = load_records(path)
-        summaries = summarize(records)
+        tables = markdown_summary(records, args.resamples, args.seed)
     except (ConfigError, ValueError) as exc:
         print(f"cannot report on {path}: {exc}", file=sys.stderr)
         return 2
-    print(markdown_table(summaries))
-    print(write_report(records, args.run_dir, title=args.title, notes=args.note))
+    print(tables)
+    page = write_report(
+        records, args.run_dir, args.title, args.note, resamples=args.resamples, seed=args.seed
+    )
+    print(page)
     return 0
 
 

@@ -1,8 +1,11 @@
-"""Per-policy statistics of benchmark episodes, and the summary table the report and CLI print.
+"""Per-policy statistics of benchmark episodes, and the summary tables the report and CLI print.
 
-Rates carry Wilson 95 % score intervals; pick counts are compared over successful episodes
-only (a failed episode's picks say how far it got, not what retrieval cost). ORACLE plans
-from privileged simulator state, so it comes last and is labelled a reference bound.
+Rates carry two 95 % intervals: the Wilson score interval, which treats every episode as
+independent, and the scene bootstrap (`bootstrap.py`), which resamples scenes and then
+their trials and so respects that trials of one scene succeed or fail together. The
+bootstrap one is the one to quote. Pick counts are compared over successful episodes only
+(a failed episode's picks say how far it got, not what retrieval cost). ORACLE plans from
+privileged simulator state, so it comes last and is labelled a reference bound.
 """
 
 from __future__ import annotations
@@ -14,27 +17,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.bench.bootstrap import RESAMPLES, SEED, Interval, SceneBootstrap
 from services.bench.records import EpisodeRecord
 
 ORACLE = "oracle"
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 MISSING = "–"
+WILSON = "95% CI Wilson, episodes as independent"
+BOOT = "95% CI scene bootstrap"
 COLUMNS = (
     "policy",
     "episodes",
-    "success [95% CI]",
+    "scenes",
+    "success",
+    f"success {BOOT}",
+    f"success {WILSON}",
     "picks median [IQR]",
+    f"picks mean [{BOOT}]",
     "picks over ORACLE (mean)",
     "compute s/episode median [IQR]",
     "compute s/step mean",
-    "drop rate [95% CI]",
-    "drops/episode",
     "wall s/episode (mean)",
+)
+HARM_COLUMNS = (
+    "policy",
+    "drop rate",
+    f"drop rate {BOOT}",
+    f"drop rate {WILSON}",
+    f"drops/episode [{BOOT}]",
+    "disturbed rate",
+    f"disturbed rate {BOOT}",
+    f"disturbed rate {WILSON}",
+    f"disturbances/episode [{BOOT}]",
 )
 ORACLE_NOTE = (
     "ORACLE plans with privileged simulator state and is an upper reference bound, not a method."
 )
-Interval = tuple[float, float]
+INTERVAL_NOTE = (
+    "Two 95 % intervals are given. Wilson's treats every episode as independent; but the "
+    "trials of one scene share its layout and tend to succeed or fail together, so for a "
+    "run of several trials per scene it is too narrow. The scene bootstrap resamples scenes "
+    "with replacement, then the trials of each chosen scene, and takes the 2.5 % and 97.5 % "
+    "quantiles: it follows how the episodes were sampled, and it is the interval to quote. "
+    "One exception: at or next to 0 % or 100 % (no or very few events) the bootstrap "
+    "interval shrinks towards a point, while Wilson's keeps a width; quote Wilson's bound "
+    "there, knowing it is optimistic for clustered episodes."
+)
 
 
 @dataclass(frozen=True)
@@ -47,9 +75,13 @@ class PolicySummary:
         scenes: distinct scenes among them.
         successes: episodes whose target ended in the bin.
         success_rate: successes / episodes.
-        success_ci95: Wilson 95 % interval of the success rate.
+        success_ci95: Wilson 95 % interval of the success rate (episodes as independent).
+        success_boot95: scene-bootstrap 95 % interval of the success rate.
         picks_median: median picks of successful episodes (None without a success).
         picks_iqr: (25 %, 75 %) quantiles of those picks (None without a success).
+        picks_mean: mean picks of successful episodes (None without a success).
+        picks_boot95: scene-bootstrap 95 % interval of `picks_mean` (resamples without a
+            success left out; None without a success).
         excess_picks_mean: mean of picks - oracle_picks over successful episodes whose scene
             has a known ORACLE pick count (None if there are none).
         compute_s_median: median computation time per episode [s].
@@ -58,7 +90,16 @@ class PolicySummary:
             (None if no episode made a step).
         drop_rate: share of episodes with at least one non-target drop.
         drop_ci95: Wilson 95 % interval of the drop rate.
+        drop_boot95: scene-bootstrap 95 % interval of the drop rate.
         drops_mean: mean non-target drops per episode.
+        drops_boot95: scene-bootstrap 95 % interval of `drops_mean`.
+        disturbance_episodes: episodes whose record measured disturbances (not /1 lines);
+            the disturbance statistics below are over these and None when there are none.
+        disturbed_rate: share of those episodes with at least one disturbance.
+        disturbed_ci95: Wilson 95 % interval of `disturbed_rate`.
+        disturbed_boot95: scene-bootstrap 95 % interval of `disturbed_rate`.
+        disturbances_mean: mean disturbances per episode.
+        disturbances_boot95: scene-bootstrap 95 % interval of `disturbances_mean`.
         episode_s_mean: mean wall time per episode [s].
         reasons: episodes per end reason.
         service_per_step_s: service -> mean wall time per recorded step [s] (a service
@@ -71,15 +112,26 @@ class PolicySummary:
     successes: int
     success_rate: float
     success_ci95: Interval
+    success_boot95: Interval
     picks_median: float | None
     picks_iqr: Interval | None
+    picks_mean: float | None
+    picks_boot95: Interval | None
     excess_picks_mean: float | None
     compute_s_median: float
     compute_s_iqr: Interval
     compute_per_step_s_mean: float | None
     drop_rate: float
     drop_ci95: Interval
+    drop_boot95: Interval
     drops_mean: float
+    drops_boot95: Interval
+    disturbance_episodes: int
+    disturbed_rate: float | None
+    disturbed_ci95: Interval | None
+    disturbed_boot95: Interval | None
+    disturbances_mean: float | None
+    disturbances_boot95: Interval | None
     episode_s_mean: float
     reasons: dict[str, int]
     service_per_step_s: dict[str, float]
@@ -118,8 +170,31 @@ def by_policy(records: Sequence[EpisodeRecord]) -> dict[str, list[EpisodeRecord]
     return groups
 
 
-def _summarize_one(policy: str, episodes: list[EpisodeRecord]) -> PolicySummary:
+def _disturbances(
+    episodes: list[EpisodeRecord], boot: SceneBootstrap, resamples: int, seed: int
+) -> tuple[float | None, Interval | None, Interval | None, float | None, Interval | None]:
+    """(rate, Wilson, bootstrap, mean, bootstrap of the mean) over the episodes that measured
+    disturbances; `boot` holds the resamples of all `episodes`."""
+    measured = [r for r in episodes if r.measured_disturbances]
+    if not measured:
+        return (None, None, None, None, None)
+    if len(measured) < len(episodes):  # /1 lines among them: resample the measured ones
+        boot = SceneBootstrap(measured, resamples, seed)
+    disturbed = sum(r.disturbances > 0 for r in measured)
+    return (
+        disturbed / len(measured),
+        wilson_ci95(disturbed, len(measured)),
+        boot.mean_ci95(lambda r: r.disturbances > 0),
+        float(np.mean([r.disturbances for r in measured])),
+        boot.mean_ci95(lambda r: r.disturbances),
+    )
+
+
+def _summarize_one(
+    policy: str, episodes: list[EpisodeRecord], resamples: int, seed: int
+) -> PolicySummary:
     n = len(episodes)
+    boot = SceneBootstrap(episodes, resamples, seed)
     successes = sum(r.success for r in episodes)
     won_picks = [r.picks for r in episodes if r.success]
     excess = [
@@ -128,6 +203,7 @@ def _summarize_one(policy: str, episodes: list[EpisodeRecord]) -> PolicySummary:
     compute_s = [r.compute_s for r in episodes]
     step_compute_s = [s.compute_s for r in episodes for s in r.steps]
     dropped = sum(r.drops > 0 for r in episodes)
+    rate, wilson, boot95, mean, mean_boot95 = _disturbances(episodes, boot, resamples, seed)
     return PolicySummary(
         policy=policy,
         episodes=n,
@@ -135,15 +211,26 @@ def _summarize_one(policy: str, episodes: list[EpisodeRecord]) -> PolicySummary:
         successes=successes,
         success_rate=successes / n,
         success_ci95=wilson_ci95(successes, n),
+        success_boot95=boot.mean_ci95(lambda r: r.success),
         picks_median=float(np.median(won_picks)) if won_picks else None,
         picks_iqr=_quartiles(won_picks) if won_picks else None,
+        picks_mean=float(np.mean(won_picks)) if won_picks else None,
+        picks_boot95=boot.ratio_ci95(lambda r: r.picks * r.success, lambda r: r.success),
         excess_picks_mean=float(np.mean(excess)) if excess else None,
         compute_s_median=float(np.median(compute_s)),
         compute_s_iqr=_quartiles(compute_s),
         compute_per_step_s_mean=float(np.mean(step_compute_s)) if step_compute_s else None,
         drop_rate=dropped / n,
         drop_ci95=wilson_ci95(dropped, n),
+        drop_boot95=boot.mean_ci95(lambda r: r.drops > 0),
         drops_mean=float(np.mean([r.drops for r in episodes])),
+        drops_boot95=boot.mean_ci95(lambda r: r.drops),
+        disturbance_episodes=sum(r.measured_disturbances for r in episodes),
+        disturbed_rate=rate,
+        disturbed_ci95=wilson,
+        disturbed_boot95=boot95,
+        disturbances_mean=mean,
+        disturbances_boot95=mean_boot95,
         episode_s_mean=float(np.mean([r.episode_s for r in episodes])),
         reasons=dict(Counter(r.reason for r in episodes)),
         service_per_step_s=_per_step(episodes),
@@ -156,21 +243,41 @@ def _per_step(episodes: list[EpisodeRecord]) -> dict[str, float]:
     return {k: float(np.mean([s.service_s.get(k, 0.0) for s in steps])) for k in names}
 
 
-def summarize(records: Sequence[EpisodeRecord]) -> list[PolicySummary]:
+def summarize(
+    records: Sequence[EpisodeRecord], resamples: int = RESAMPLES, seed: int = SEED
+) -> list[PolicySummary]:
     """One summary per policy, in order of first appearance, ORACLE last.
+
+    Args:
+        records: the episodes of a run.
+        resamples: scene-bootstrap draws per policy.
+        seed: bootstrap seed; the same records and seed give the same intervals.
 
     Raises:
         ValueError: `records` is empty.
     """
-    return [_summarize_one(p, eps) for p, eps in by_policy(records).items()]
+    return [_summarize_one(p, eps, resamples, seed) for p, eps in by_policy(records).items()]
+
+
+def label(policy: str) -> str:
+    """A policy's name as tables print it: ORACLE reads as a reference bound."""
+    return f"{policy} (reference bound)" if policy == ORACLE else policy
 
 
 def policy_label(summary: PolicySummary) -> str:
-    return f"{summary.policy} (reference bound)" if summary.is_oracle else summary.policy
+    return label(summary.policy)
 
 
-def _rate(rate: float, ci: Interval) -> str:
-    return f"{100 * rate:.1f}% [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+def _pct(rate: float | None) -> str:
+    return MISSING if rate is None else f"{100 * rate:.1f}%"
+
+
+def _ci(ci: Interval | None, scale: float = 100.0, spec: str = ".1f") -> str:
+    return MISSING if ci is None else f"[{scale * ci[0]:{spec}}, {scale * ci[1]:{spec}}]"
+
+
+def _mean_ci(mean: float | None, ci: Interval | None, spec: str) -> str:
+    return MISSING if mean is None else f"{mean:{spec}} {_ci(ci, 1.0, spec)}"
 
 
 def _spread(median: float | None, iqr: Interval | None, spec: str) -> str:
@@ -189,21 +296,48 @@ def summary_rows(summaries: Sequence[PolicySummary]) -> list[list[str]]:
         [
             policy_label(s),
             str(s.episodes),
-            _rate(s.success_rate, s.success_ci95),
+            str(s.scenes),
+            _pct(s.success_rate),
+            _ci(s.success_boot95),
+            _ci(s.success_ci95),
             _spread(s.picks_median, s.picks_iqr, "g"),
+            _mean_ci(s.picks_mean, s.picks_boot95, ".2f"),
             _opt(s.excess_picks_mean, "+.1f"),
             _spread(s.compute_s_median, s.compute_s_iqr, ".3g"),
             _opt(s.compute_per_step_s_mean, ".3g"),
-            _rate(s.drop_rate, s.drop_ci95),
-            f"{s.drops_mean:.2f}",
             f"{s.episode_s_mean:.1f}",
         ]
         for s in summaries
     ]
 
 
+def harm_rows(summaries: Sequence[PolicySummary]) -> list[list[str]]:
+    """The cells of the drops-and-disturbances table, one row per policy (`HARM_COLUMNS`)."""
+    return [
+        [
+            policy_label(s),
+            _pct(s.drop_rate),
+            _ci(s.drop_boot95),
+            _ci(s.drop_ci95),
+            _mean_ci(s.drops_mean, s.drops_boot95, ".2f"),
+            _pct(s.disturbed_rate),
+            _ci(s.disturbed_boot95),
+            _ci(s.disturbed_ci95),
+            _mean_ci(s.disturbances_mean, s.disturbances_boot95, ".2f"),
+        ]
+        for s in summaries
+    ]
+
+
+def markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """One GitHub-markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
+
+
 def markdown_table(summaries: Sequence[PolicySummary]) -> str:
-    """The summary as one GitHub-markdown table (see `COLUMNS`)."""
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(row) + " |" for row in summary_rows(summaries)]
-    return "\n".join(lines)
+    """The summary (`COLUMNS`) and the drops-and-disturbances table (`HARM_COLUMNS`) as
+    GitHub markdown, separated by a blank line."""
+    return "\n\n".join(
+        [markdown(COLUMNS, summary_rows(summaries)), markdown(HARM_COLUMNS, harm_rows(summaries))]
+    )

@@ -2,16 +2,26 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
 
+from services.bench.plots import plot_picks
 from services.bench.records import EpisodeRecord, StepTimes, append_record
-from services.bench.report import main, plot_picks, write_report
-from services.bench.stats import COLUMNS, markdown_table, summarize, wilson_ci95
+from services.bench.report import main, write_report
+from services.bench.stats import (
+    COLUMNS,
+    HARM_COLUMNS,
+    markdown_table,
+    summarize,
+    summary_rows,
+    wilson_ci95,
+)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 PLOT_NAMES = ("success_rate.png", "picks.png", "compute_time.png", "drop_rate.png")
+V1_LINES = Path(__file__).parent / "data" / "episodes_v1.jsonl"  # two lines of a real /1 run
 
 
 def _record(
@@ -109,8 +119,9 @@ def test_policy_without_success_has_no_pick_statistics() -> None:
     (s,) = summarize([_record("random", success=False), _record("random", success=False)])
     assert s.success_rate == 0.0
     assert (s.picks_median, s.picks_iqr, s.excess_picks_mean) == (None, None, None)
-    row = markdown_table([s]).splitlines()[2].split(" | ")
-    assert row[3] == row[4] == "–"
+    assert (s.picks_mean, s.picks_boot95) == (None, None)
+    row = summary_rows([s])[0]
+    assert row[6] == row[7] == row[8] == "–"
 
 
 def test_policies_keep_first_appearance_order_with_oracle_last() -> None:
@@ -119,12 +130,20 @@ def test_policies_keep_first_appearance_order_with_oracle_last() -> None:
 
 
 def test_markdown_table_rows_and_oracle_label() -> None:
-    """One header, one rule and one row per policy; ORACLE's row reads as reference bound."""
-    lines = markdown_table(summarize(_run())).splitlines()
-    assert len(lines) == 2 + 3
-    assert all(line.count("|") == len(COLUMNS) + 1 for line in lines)
-    assert lines[-1].startswith("| oracle (reference bound) | 4 | 100.0% [51.0, 100.0] |")
-    assert lines[3].startswith("| random | 4 | 50.0% [15.0, 85.0] | 2 [2, 2] | +0.0 |")
+    """Per table one header, one rule and one row per policy; ORACLE's row reads as reference
+    bound; success shows the scene-bootstrap interval, then Wilson's."""
+    summary, harm = (t.splitlines() for t in markdown_table(summarize(_run())).split("\n\n"))
+    assert len(summary) == len(harm) == 2 + 3
+    assert all(line.count("|") == len(COLUMNS) + 1 for line in summary)
+    assert all(line.count("|") == len(HARM_COLUMNS) + 1 for line in harm)
+    assert summary[-1].startswith(
+        "| oracle (reference bound) | 4 | 2 | 100.0% | [100.0, 100.0] | [51.0, 100.0] |"
+    )
+    assert summary[3].startswith("| random | 4 | 2 | 50.0% | [")
+    assert "| [15.0, 85.0] | 2 [2, 2] | 2.00 [2.00, 2.00] | +0.0 |" in summary[3]
+    assert harm[3] == "| random | 0.0% | [0.0, 0.0] | [0.0, 49.0] | 0.00 [0.00, 0.00] " + (
+        "| 0.0% | [0.0, 0.0] | [0.0, 49.0] | 0.00 [0.00, 0.00] |"
+    )
 
 
 def test_write_report_writes_page_and_plots(tmp_path: Path) -> None:
@@ -144,6 +163,12 @@ def test_write_report_writes_page_and_plots(tmp_path: Path) -> None:
     assert "run &lt;1&gt;" in text and "seed &amp; co" in text
     assert "Time per step and service" in text and "<th>sim</th>" in text
     assert text.index("<td>random</td>") < text.index("<td>oracle (reference bound)</td>")
+    assert "95% CI Wilson, episodes as independent" in text and "scene bootstrap" in text
+    assert "it is the interval to quote" in text
+    assert "<th>disturbances/episode [95% CI scene bootstrap]</th>" in text
+    assert "<h2>Paired comparisons</h2>" in text and "McNemar" in text
+    assert "<td>random vs greedy</td>" in text
+    assert '<tr class="reference"><td>oracle (reference bound) vs greedy</td>' in text
 
 
 def test_report_with_oracle_only_or_no_success(tmp_path: Path) -> None:
@@ -176,5 +201,26 @@ def test_cli_reports_on_a_run_folder(tmp_path: Path, capsys) -> None:
     assert main([str(tmp_path), "--note", "a note"]) == 0
     out = capsys.readouterr().out
     assert "| oracle (reference bound) |" in out
+    assert "| random vs greedy | 2 | 4 | -50.0 pp |" in out  # the paired comparison table
     assert out.strip().endswith(str(tmp_path / "report.html"))
     assert "a note" in (tmp_path / "report.html").read_text()
+
+
+def test_cli_bootstrap_flags(tmp_path: Path, capsys) -> None:
+    """--resamples and --seed reach the page; a resample count below 1 is refused (exit 2)."""
+    for record in _run():
+        append_record(tmp_path / "episodes.jsonl", record)
+    assert main([str(tmp_path), "--resamples", "50", "--seed", "3"]) == 0
+    assert "scene bootstrap: 50 resamples, seed 3" in (tmp_path / "report.html").read_text()
+    with pytest.raises(SystemExit) as exited:
+        main([str(tmp_path), "--resamples", "0"])
+    assert exited.value.code == 2
+    assert "--resamples must be >= 1" in capsys.readouterr().err
+
+
+def test_cli_reports_on_old_v1_records(tmp_path: Path, capsys) -> None:
+    """A run recorded before schema /2 still reports; its disturbances print as dashes."""
+    shutil.copy(V1_LINES, tmp_path / "episodes.jsonl")
+    assert main([str(tmp_path)]) == 0
+    harm = capsys.readouterr().out.split("\n\n")[1].splitlines()
+    assert harm[2].startswith("| random | 0.0% |") and harm[2].endswith("| – | – | – | – |")
