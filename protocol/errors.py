@@ -47,6 +47,14 @@ class InvalidRequest(TorcError):
     code = "invalid_request"
 
 
+class TrajectoryRejected(InvalidRequest):
+    """An executor refused a trajectory before moving: it breaks a joint limit (position,
+    velocity, acceleration, jerk), is not finite, or does not start at the measured state.
+    `rule` in the evidence names which."""
+
+    code = "trajectory_rejected"
+
+
 class NotFound(TorcError):
     """A named thing (object, policy, scene, service) does not exist."""
 
@@ -89,6 +97,7 @@ ERROR_CLASSES: dict[str, type[TorcError]] = {
         TorcError,
         DecodeError,
         InvalidRequest,
+        TrajectoryRejected,
         NotFound,
         PlanningFailed,
         ExecutionFailed,

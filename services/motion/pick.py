@@ -120,6 +120,7 @@ class PickPlanner:
                 timing,
                 velocity_scale=timing.velocity_scale * f,
                 acceleration_scale=timing.acceleration_scale * f,
+                jerk_scale=timing.jerk_scale * f,
             )
         timed = time_parameterize(q_rad, self.robot.velocity_limit_rad_s, timing)
         return Segment(name, timed.times_s, timed.q_rad, gripper, time.perf_counter() - t0)

@@ -2,19 +2,39 @@
 
 `Simulator.execute` runs joint trajectories on the position servos at the physics rate,
 then the gripper command; what is held, in the bin or dropped is read from physics state.
+
+Execution accepts what a real controller would (`services/robot/trajectory.py`): every
+segment is checked before the first physics step, against the Panda's unscaled position,
+velocity, acceleration and jerk limits, for finite values and increasing times, and for a
+start at the measured joints (segment 0) or at the previous segment's end (the others);
+a violation raises `TrajectoryRejected` and the arm does not move. The arm then follows
+each segment's own spline (the clamped cubic through its samples), with the spline's
+derivative as velocity feed-forward.
+
+A later segment is not blended onto the arm when contact has pushed the arm off the plan:
+execution stops before it with the offset in the outcome's reason. The largest offset
+between the measured joints and a later segment's first sample, over 3 demo episodes
+(`benchmarks.demo_episodes --seeds 3`, 18 picks), was 0.5 mrad at the extraction (after
+closing on the object) and 2.2 mrad at the retreat (after the release); with the earlier
+piecewise-linear execution it was 4.7 mrad (17 picks). `START_TOLERANCE_RAD` is twice that.
+The servo target is continuous across segments either way (each starts where the previous
+one's target ended); the offset is a tracking error the joint impedance absorbs, as on the
+real arm.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 import mujoco
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from protocol.errors import InvalidRequest
 from services.robot.model import RobotModel
+from services.robot.trajectory import JointLimits, check_trajectory
 from services.sim.camera import Camera, Frame
 from services.sim.scene import Pose, Scene
 from services.sim.world import (
@@ -34,19 +54,23 @@ GRIPPER_MIN_S = 0.15
 GRIPPER_STILL_M_S = 2e-3  # finger speed below which the gripper is done [m/s]
 TRACKING_LIMIT_RAD = 0.15  # abort: the arm cannot follow the commanded trajectory
 BIN_STACK_HEIGHT_M = 0.40  # objects over the bin floor up to this height are in the bin [m]
-ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table or bin [N]
-START_TOLERANCE_RAD = 0.05  # a trajectory starting at t=0 must start here
-BLEND_LIMIT_RAD = 0.25  # later segments of a request may start this far off; blended in [rad]
-BLEND_SPEED_RAD_S = 0.5  # joint speed of that blend [rad/s]
+ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table, bin or itself [N]
+# A segment's first sample must be this close to the measured joints [rad]: twice the
+# largest offset contact left at a segment start in demo episodes (module docstring).
+START_TOLERANCE_RAD = 0.01
 
 
 @dataclass(frozen=True)
 class TrajectorySegment:
-    """A timed joint path for the arm, then a gripper command.
+    """A joint trajectory for the arm, then a gripper command.
+
+    The arm follows the clamped cubic spline through the samples
+    (`services.robot.trajectory.trajectory_spline`); a single sample holds still.
+    `Simulator.execute` checks times, values and limits (`check_trajectory`).
 
     Attributes:
-        times_s: waypoint times from the segment start [s], (N,), non-decreasing, >= 0.
-        q_rad: arm joint waypoints [rad], (N, 7).
+        times_s: sample times from the segment start [s], (N,), 0 first, increasing.
+        q_rad: arm joint samples [rad], (N, 7).
         gripper_after: "open", "close" or "none", run after the arm settles.
     """
 
@@ -62,10 +86,6 @@ class TrajectorySegment:
                 f"q_rad must be (N, 7) with N = len(times_s) >= 1, got {q.shape}",
                 field="q_rad",
             )
-        if np.any(np.diff(times) < 0) or times[0] < 0 or not np.all(np.isfinite(times)):
-            raise InvalidRequest("times_s must be finite, >= 0 and non-decreasing", field="times_s")
-        if not np.all(np.isfinite(q)):
-            raise InvalidRequest("q_rad must be finite", field="q_rad")
         if self.gripper_after not in ("open", "close", "none"):
             raise InvalidRequest(
                 f"gripper_after must be 'open', 'close' or 'none', got {self.gripper_after!r}",
@@ -138,6 +158,7 @@ class Simulator:
         self._finger_dof = np.array([m.jnt_dofadr[self._jid(n)] for n in fingers])
         # kv / kp of each arm servo [s]: how far the target must lead to cancel damping lag.
         self._lead_s = m.actuator_biasprm[:7, 2] / m.actuator_biasprm[:7, 1]
+        self._limits = JointLimits.panda(robot)  # the controller's, unscaled
         self._object_body = {
             o.id: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, object_body_name(o.id))
             for o in scene.objects
@@ -166,13 +187,22 @@ class Simulator:
         return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
 
     # --- state -------------------------------------------------------------------------
-    def reset(self, arm_q: Sequence[float] | None = None) -> None:
-        """Objects back to the scene poses at rest, arm at `arm_q` (default home), open hand."""
+    def reset(
+        self, arm_q: Sequence[float] | None = None, poses: Mapping[int, Pose] | None = None
+    ) -> None:
+        """Objects back to the scene poses at rest, arm at `arm_q` (default home), open hand.
+
+        Args:
+            arm_q: arm joints [rad]; the robot's home pose when None.
+            poses: object id -> pose replacing the scene file's (a perturbed initial state,
+                `services.sim.perturb`); objects not in it take the scene's pose.
+        """
         mujoco.mj_resetData(self.model, self.data)
         for obj in self.scene.objects:
             adr = self._object_qpos[obj.id]
-            self.data.qpos[adr : adr + 3] = obj.pose.position_m
-            self.data.qpos[adr + 3 : adr + 7] = obj.pose.quat_wxyz
+            pose = obj.pose if poses is None else poses.get(obj.id, obj.pose)
+            self.data.qpos[adr : adr + 3] = pose.position_m
+            self.data.qpos[adr + 3 : adr + 7] = pose.quat_wxyz
         q = np.asarray(self.robot.spec.home_q if arm_q is None else arm_q, float)
         self.data.qpos[self._arm_qpos] = q
         self.data.qpos[self._finger_qpos] = FINGER_OPEN_CTRL_M
@@ -269,8 +299,9 @@ class Simulator:
                 dropped.append(oid)
         return tuple(in_bin), tuple(dropped)
 
-    def _arm_static_contact_n(self) -> float:
-        """Total normal force [N] that the robot exerts on the static world (table, bin).
+    def _arm_contact_n(self) -> tuple[float, float]:
+        """Total normal forces [N] that the robot exerts on the static world (table, bin)
+        and on itself (one link against another).
 
         With elliptic cones a contact's normal force is the first row of its constraint
         block (`efc_force[efc_address]`, what `mj_contactForce` returns); contacts without
@@ -279,46 +310,48 @@ class Simulator:
         contact = self.data.contact
         geoms = contact.geom
         if len(geoms) == 0:
-            return 0.0
+            return 0.0, 0.0
         robot, static = self._geom_robot, self._geom_static
         g1, g2 = geoms[:, 0], geoms[:, 1]
-        rows = contact.efc_address[(robot[g1] & static[g2]) | (robot[g2] & static[g1])]
-        rows = rows[rows >= 0]
-        return float(np.abs(self.data.efc_force[rows]).sum())
+        forces = []
+        for hits in ((robot[g1] & static[g2]) | (robot[g2] & static[g1]), robot[g1] & robot[g2]):
+            rows = contact.efc_address[hits]
+            forces.append(float(np.abs(self.data.efc_force[rows[rows >= 0]]).sum()))
+        return forces[0], forces[1]
 
     # --- execution ---------------------------------------------------------------------
     def execute(self, segments: Sequence[TrajectorySegment]) -> ExecutionOutcome:
-        """Run `segments` in order on the physics; stop at the first one that fails."""
+        """Run `segments` in order on the physics; stop at the first one that fails.
+
+        Raises:
+            TrajectoryRejected: a segment breaks a limit, is not finite, or does not start
+                at the measured joints (segment 0) or at the previous segment's end; raised
+                before any physics step, so nothing moves.
+        """
+        splines, q_start = [], self.arm_q()
+        for k, seg in enumerate(segments):
+            splines.append(
+                check_trajectory(
+                    seg.times_s, seg.q_rad, q_start, self._limits, START_TOLERANCE_RAD, k
+                )
+            )
+            q_start = seg.q_rad[-1]
         dt = self.model.opt.timestep
         err_max, reason, done, grasped = 0.0, "", 0, None
-        for k, seg in enumerate(segments):
-            q_now = self.arm_q()
-            times, path = seg.times_s, seg.q_rad
-            gap = float(np.max(np.abs(path[0] - q_now)))
-            if times[0] > 0.0:
-                times, path = np.concatenate([[0.0], times]), np.vstack([q_now, path])
-            elif gap > START_TOLERANCE_RAD and (k == 0 or gap > BLEND_LIMIT_RAD):
-                if k == 0:
-                    raise InvalidRequest(
-                        f"segment 0 starts {gap:.3f} rad away from the current arm "
-                        "configuration at t=0; start it at the current q or at t > 0",
-                        segment=k,
-                    )
-                reason = f"segment {k}: the arm is {gap:.3f} rad off the segment's start"
+        for k, (seg, spline) in enumerate(zip(segments, splines, strict=True)):
+            gap = float(np.max(np.abs(seg.q_rad[0] - self.arm_q())))
+            if gap > START_TOLERANCE_RAD:  # only k > 0: segment 0 was checked above
+                reason = (
+                    f"segment {k}: the arm is {gap:.4f} rad off the segment's start (contact "
+                    f"pushed it; more than {START_TOLERANCE_RAD} rad is not blended)"
+                )
                 break
-            elif gap > START_TOLERANCE_RAD:
-                # Contact (closing on an object) pushed the arm off the plan: blend back.
-                blend_s = gap / BLEND_SPEED_RAD_S
-                times = np.concatenate([[0.0], times + blend_s])
-                path = np.vstack([q_now, path])
-            lo, hi = self.robot.lower_rad, self.robot.upper_rad
-            if np.any(path < lo - 1e-6) or np.any(path > hi + 1e-6):
-                raise InvalidRequest(f"segment {k} leaves the joint limits", segment=k)
-            reason, err = self._track(times, path, dt)
-            err_max = max(err_max, err)
-            if reason:
-                reason = f"segment {k}: {reason}"
-                break
+            if spline is not None:
+                reason, err = self._track(spline, dt)
+                err_max = max(err_max, err)
+                if reason:
+                    reason = f"segment {k}: {reason}"
+                    break
             self.settle(HOLD_AFTER_MOTION_S)
             if seg.gripper_after != "none":
                 self._run_gripper(seg.gripper_after == "close")
@@ -338,21 +371,18 @@ class Simulator:
             object_poses=self.object_poses(),
         )
 
-    def _track(self, times: np.ndarray, path: np.ndarray, dt: float) -> tuple[str, float]:
-        """Servo along the linear interpolation of `path`; returns (abort reason, max error).
+    def _track(self, spline: CubicSpline, dt: float) -> tuple[str, float]:
+        """Servo along `spline` (q(t) [rad] from t = 0) at the physics rate; returns
+        (abort reason, max error).
 
-        The servo target leads the path by (kv / kp) * velocity, which cancels the servo's
-        damping lag: the arm sees a PD law with velocity feedforward, like the real Panda's
-        joint impedance controller.
+        The servo target leads the spline by (kv / kp) * its derivative, which cancels the
+        servo's damping lag: the arm sees a PD law with velocity feedforward, like the real
+        Panda's joint impedance controller.
         """
-        t = np.arange(1, int(np.ceil(times[-1] / dt)) + 1) * dt
-        targets = np.column_stack([np.interp(t, times, path[:, j]) for j in range(7)])
-        durations = np.diff(times)
-        slopes = np.zeros((len(times), 7))
-        moving = durations > 0
-        slopes[:-1][moving] = np.diff(path, axis=0)[moving] / durations[moving, None]
-        index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
-        commands = targets + slopes[index] * self._lead_s
+        duration = float(spline.x[-1])
+        t = np.minimum(np.arange(1, int(np.ceil(duration / dt - 1e-9)) + 1) * dt, duration)
+        targets = spline(t)
+        commands = targets + spline(t, 1) * self._lead_s
         t0, err_max = self.data.time, 0.0
         for i in range(len(t)):
             self.data.ctrl[:7] = commands[i]
@@ -365,10 +395,11 @@ class Simulator:
                     f"could not track: joint error {err:.3f} rad at t={self.data.time - t0:.2f} s"
                 ), err_max
             if i % 10 == 9:
-                force = self._arm_static_contact_n()
-                if force > ARM_CONTACT_LIMIT_N:
+                world_n, self_n = self._arm_contact_n()
+                if world_n + self_n > ARM_CONTACT_LIMIT_N:
                     self.data.ctrl[:7] = self.arm_q()
-                    return f"arm collided: {force:.0f} N on the static world", err_max
+                    where = "with itself" if self_n > world_n else "on the static world"
+                    return f"arm collided: {world_n + self_n:.0f} N {where}", err_max
         self.data.ctrl[:7] = targets[-1]
         return "", err_max
 

@@ -29,8 +29,10 @@ def _observe(sim: Simulator) -> tuple[dict[int, np.ndarray], dict[int, np.ndarra
 
 
 def _move(q_from, q_to, duration_s: float, gripper: str = "none") -> TrajectorySegment:
-    s = np.linspace(0.0, 1.0, 25)[1:]
-    return TrajectorySegment(s * duration_s, np.outer(1 - s, q_from) + np.outer(s, q_to), gripper)
+    """Rest-to-rest quintic (minimum-jerk) line from `q_from`, 25 samples from t = 0."""
+    s = np.linspace(0.0, 1.0, 25)
+    r = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+    return TrajectorySegment(s * duration_s, np.outer(1 - r, q_from) + np.outer(r, q_to), gripper)
 
 
 @pytest.fixture(scope="module")

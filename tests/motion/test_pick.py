@@ -200,8 +200,9 @@ def test_move_from_a_start_in_contact_first_raises_the_hand(setup):
     goal = home.copy()
     goal[0] += 0.6
     seg = planner.plan_to(home, goal, {9: points}, table_z=0.0)
-    z = [fk_hand(robot, q)[2, 3] for q in seg.q_rad[:6]]
-    assert z[-1] > z[0] + 0.01 and np.all(np.diff(z) > 0)  # first waypoints go straight up
+    hand_m = np.array([fk_hand(robot, q)[:3, 3] for q in seg.q_rad])
+    first = hand_m[: np.argmax(hand_m[:, 2] > hand_m[0, 2] + 0.01) + 1]  # the first 1 cm up
+    assert len(first) > 1 and np.all(np.diff(first[:, 2]) > 0)  # it goes up first
     assert np.allclose(seg.q_rad[-1], goal)
 
 
@@ -216,5 +217,6 @@ def test_carrying_is_slower_than_moving_empty(setup):
         home, [grasp], 0, points, 0.0, BIN
     )
     slow_s, fast_s = ({s.name: s.times_s[-1] for s in p.segments} for p in (slow, fast))
-    assert slow_s["extraction"] > 1.3 * fast_s["extraction"]
+    # Half the limits: x sqrt(2) where acceleration binds, x 2^(1/3) = 1.26 where jerk does.
+    assert slow_s["extraction"] > 1.2 * fast_s["extraction"]
     assert slow_s["approach"] == pytest.approx(fast_s["approach"])

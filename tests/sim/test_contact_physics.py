@@ -90,7 +90,7 @@ def test_a_motion_through_the_arm_itself_is_stopped(robot) -> None:
     home = np.array(robot.spec.home_q)
     out = sim.execute([_smooth(home, np.array(INTO_ITSELF_Q), 4.0)])
     assert not out.ok
-    assert "collided" in out.reason or "could not track" in out.reason, out.reason
+    assert "with itself" in out.reason or "could not track" in out.reason, out.reason
     travelled = (
         np.abs(out.final_q_rad - home).max() / np.abs(np.subtract(INTO_ITSELF_Q, home)).max()
     )

@@ -79,8 +79,10 @@ def _ik(robot, tcp_m, q0, R_world_hand=R_TOP_DOWN) -> np.ndarray:
 
 
 def _move(q_from, q_to, duration_s: float, gripper: str = "none") -> TrajectorySegment:
-    s = np.linspace(0.0, 1.0, 25)[1:]
-    return TrajectorySegment(s * duration_s, np.outer(1 - s, q_from) + np.outer(s, q_to), gripper)
+    """Rest-to-rest quintic (minimum-jerk) line from `q_from`, 25 samples from t = 0."""
+    s = np.linspace(0.0, 1.0, 25)
+    r = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+    return TrajectorySegment(s * duration_s, np.outer(1 - r, q_from) + np.outer(r, q_to), gripper)
 
 
 def test_mujoco_kinematics_match_pinocchio(robot) -> None:
@@ -194,15 +196,15 @@ def test_pushed_off_table_is_dropped(robot) -> None:
     sim.settle(0.5)
     assert _asleep(sim, 1) and _asleep(sim, 2)
     home = np.array(robot.spec.home_q)
-    start = _ik(robot, (0.50, 0.25, 0.15), home)
-    low = _ik(robot, (0.50, 0.25, 0.04), start)
+    start = _ik(robot, (0.50, 0.22, 0.15), home)  # the descent clears the box
+    low = _ik(robot, (0.50, 0.22, 0.04), start)
     end = _ik(robot, (0.50, 0.55, 0.04), low)
     out = sim.execute(
         [
             _move(home, start, 1.5, "close"),
             _move(start, low, 1.0),
             _move(low, end, 1.5),
-            TrajectorySegment(np.array([1.0]), end[None, :]),  # let it fall
+            TrajectorySegment(np.array([0.0, 1.0]), np.stack([end, end])),  # let it fall
         ]
     )
     assert out.ok, out.reason

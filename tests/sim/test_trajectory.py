@@ -1,0 +1,101 @@
+"""The simulator refuses trajectories a real controller would refuse, before moving
+(`Simulator.execute` with services/robot/trajectory.py), and follows the ones it accepts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.errors import TrajectoryRejected
+from services.motion.timing import TimingConfig, time_parameterize
+from services.robot.model import load_robot
+from services.sim.scene import BinSpec, BoxShape, ObjectSpec, Pose, Scene, TableSpec, TargetSpec
+from services.sim.simulator import START_TOLERANCE_RAD, Simulator, TrajectorySegment
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture
+def sim(robot) -> Simulator:
+    box = ObjectSpec(
+        1, "box", BoxShape((0.05, 0.05, 0.10)), Pose((0.6, 0.3, 0.0)), 0.25, 0.8, (1, 0, 0, 1)
+    )
+    scene = Scene("one box", 0, "", TableSpec(), BinSpec(), TargetSpec(1, "a box"), (box,))
+    sim = Simulator(scene, robot)
+    sim.settle(0.2)
+    return sim
+
+
+def _timed(robot, q_from, q_to, **scales) -> TrajectorySegment:
+    timed = time_parameterize(
+        np.stack([q_from, q_to]), robot.velocity_limit_rad_s, TimingConfig(**scales)
+    )
+    return TrajectorySegment(timed.times_s, timed.q_rad)
+
+
+def _refused(sim: Simulator, segments: list[TrajectorySegment]) -> str:
+    """Execute, expect a refusal; the arm, its servo targets and the clock are unchanged."""
+    qpos, ctrl, time_s = sim.data.qpos.copy(), sim.data.ctrl.copy(), sim.data.time
+    with pytest.raises(TrajectoryRejected) as excinfo:
+        sim.execute(segments)
+    assert np.array_equal(sim.data.qpos, qpos) and np.array_equal(sim.data.ctrl, ctrl)
+    assert sim.data.time == time_s
+    return excinfo.value.evidence["rule"]
+
+
+def test_over_velocity_is_refused_and_nothing_moves(robot, sim):
+    """A move timed at the full URDF velocity, then played 1.2x faster, is refused by the
+    velocity rule (its acceleration and jerk stay within the limits)."""
+    q0 = sim.arm_q()
+    seg = _timed(robot, q0, q0 + np.array([2.0, 0, 0, 0, 0, 0, 0]), velocity_scale=1.0)
+    fast = TrajectorySegment(seg.times_s / 1.2, seg.q_rad)
+    assert _refused(sim, [fast]) == "velocity"
+
+
+def test_off_start_is_refused_and_nothing_moves(robot, sim):
+    """A trajectory starting 2 x START_TOLERANCE_RAD away from the arm is refused."""
+    q0 = sim.arm_q() + 2 * START_TOLERANCE_RAD
+    assert _refused(sim, [_timed(robot, q0, q0 + 0.1)]) == "start"
+
+
+def test_nan_is_refused_and_nothing_moves(robot, sim):
+    """A NaN sample anywhere in any segment is refused before the first segment runs."""
+    q0 = sim.arm_q()
+    good = _timed(robot, q0, q0 + 0.1)
+    q = good.q_rad.copy()
+    q[len(q) // 2, 4] = np.nan
+    later = TrajectorySegment(good.times_s, q)
+    assert _refused(sim, [_timed(robot, q0, q0), later]) == "finite"
+
+
+def test_a_valid_trajectory_runs_and_tracks(robot, sim):
+    """A planned 0.6 rad move runs to its end, tracked within 10 mrad, in its own duration."""
+    q0 = sim.arm_q()
+    goal = q0 + np.array([0.6, -0.2, 0.3, 0.3, -0.4, 0.2, 0.5])
+    seg = _timed(robot, q0, goal)
+    t0 = sim.data.time
+    out = sim.execute([seg])
+    assert out.ok and out.segments_done == 1, out.reason
+    assert out.tracking_error_max_rad < 0.01
+    assert np.max(np.abs(out.final_q_rad - goal)) < 0.005
+    assert sim.data.time - t0 == pytest.approx(seg.times_s[-1] + 0.3, abs=0.01)
+
+
+def test_a_later_segment_off_the_arm_stops_with_a_reason(robot, sim, monkeypatch):
+    """When contact has pushed the arm off a later segment's start, execution stops before
+    that segment with the offset in the reason; it is not blended in."""
+    q0 = sim.arm_q()
+    timed = _timed(robot, q0, q0 + 0.2)
+    first = TrajectorySegment(timed.times_s, timed.q_rad, "close")
+    second = _timed(robot, first.q_rad[-1], q0)
+
+    def pushed_by_contact(_close: bool) -> None:  # as a hand closing on an object can
+        sim.data.qpos[sim._arm_qpos] += 3 * START_TOLERANCE_RAD
+
+    monkeypatch.setattr(sim, "_run_gripper", pushed_by_contact)
+    out = sim.execute([first, second])
+    assert not out.ok and out.segments_done == 1
+    assert out.reason.startswith("segment 1:") and "not blended" in out.reason
