@@ -18,10 +18,14 @@ GripperCommand = Literal["none", "open", "close"]
 class TrajectorySegment:
     """A time-stamped joint trajectory followed by a gripper command.
 
+    The arm follows the C2 cubic spline through the samples, at rest at both ends (scipy
+    `CubicSpline(times_s, q_rad, bc_type="clamped")`, `services.robot.trajectory`); an
+    executor refuses one that breaks the arm's limits or does not start where the arm is.
+
     Attributes:
         name: which motion of the pick this is.
-        times_s: N increasing time stamps from the segment start [s].
-        q_rad: Nx7 arm joint positions [rad].
+        times_s: N increasing time stamps from the segment start [s], the first 0.
+        q_rad: Nx7 arm joint positions [rad] (samples of the spline).
         gripper_after: what the gripper does once the arm reached the last waypoint.
         planning_s: time spent planning this segment [s].
     """
@@ -134,6 +138,10 @@ class ExecutionResult:
         elapsed_s: wall time of the execution [s].
         sim_time_s: simulated time it took [s].
         reason: empty when all went as commanded, else what went wrong.
+        disturbed_ids: objects the run moved more than the disturbance threshold (position
+            or orientation) without picking them: neither the expected object nor the one
+            the gripper closed on, not in the bin before and not dropped (drops are
+            counted on their own).
     """
 
     held_object_id: int
@@ -144,3 +152,4 @@ class ExecutionResult:
     elapsed_s: float
     sim_time_s: float
     reason: str
+    disturbed_ids: list[int]

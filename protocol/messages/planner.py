@@ -169,6 +169,8 @@ class StepRecord:
         target_visible: whether the target was visible at the start of the step.
         service_s: time spent in each service in this step [s].
         step_s: wall time of the whole step [s].
+        disturbed_ids: objects this step's motions moved or turned without picking them
+            (`ExecutionResult.disturbed_ids` of the pick and of the way back).
     """
 
     step: int
@@ -183,6 +185,7 @@ class StepRecord:
     target_visible: bool
     service_s: dict[str, float]
     step_s: float
+    disturbed_ids: list[int]
 
 
 @message("torc.StepEvent")
@@ -216,6 +219,10 @@ class EpisodeResult:
         drops: non-target objects dropped.
         steps: every step.
         total_s: wall time [s].
+        disturbances: disturbed objects summed over the steps (an object disturbed in
+            two steps counts twice).
+        initial_state_hash: `EpisodeInfo.initial_state_hash` of the reset that began it
+            ("" when the reset failed).
     """
 
     episode_id: str
@@ -228,3 +235,5 @@ class EpisodeResult:
     drops: int
     steps: list[StepRecord]
     total_s: float
+    disturbances: int
+    initial_state_hash: str

@@ -37,14 +37,16 @@ class ResetRequest:
 
     Attributes:
         scene: scene name or path the simulator can load; "" reloads the current one.
-        seed: seed for any randomness in the reset (e.g. small pose noise).
+        seed: seed of the reset's randomness: the perturbation of the initial object poses
+            (when the simulator perturbs) and the depth noise of every later observation
+            (when it adds noise); the same seed gives the same episode start.
     """
 
     scene: str
     seed: int
 
 
-@message("torc.EpisodeInfo")
+@message("torc.EpisodeInfo", version=2)
 class EpisodeInfo:
     """What the executive needs to know about the loaded scene.
 
@@ -56,6 +58,10 @@ class EpisodeInfo:
         table_z_m: height of the table top in the world frame [m].
         bin: the deposit bin.
         observe_q_rad: the arm pose from which the camera sees the table unobstructed [rad].
+        initial_state_hash: fingerprint (16 hex digits) of the object poses the last reset
+            started from: the same scene and seed give the same hash ("" = not reported).
+        initial_state_note: why the last reset did not perturb as asked (every draw
+            rejected, the exact scene used; or stacks kept exact), "" when it did.
     """
 
     scene: str
@@ -65,6 +71,8 @@ class EpisodeInfo:
     table_z_m: float
     bin: BinSpec
     observe_q_rad: np.ndarray = array("<f8", (7,))
+    initial_state_hash: str = ""
+    initial_state_note: str = ""
 
 
 @struct

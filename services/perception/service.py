@@ -9,9 +9,9 @@ import numpy as np
 from protocol import keys as K
 from protocol import messages as m
 from services.common.service import Endpoint, Service
+from services.common.visibility import seen_min_pixels
 from services.perception.boundaries import BoundaryConfig, mask_boundaries
 from services.perception.occlusion import OcclusionGrid, VolumeConfig
-from services.common.visibility import seen_min_pixels
 from services.perception.pointcloud import CloudConfig, object_clouds
 
 

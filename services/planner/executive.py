@@ -7,6 +7,7 @@ The active policy can change while an episode runs; the change takes effect next
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -97,6 +98,8 @@ class Executive:
                 drops=0,
                 steps=[],
                 total_s=time.perf_counter() - t_start,
+                disturbances=0,
+                initial_state_hash="",
             )
         state = EpisodeState(request=request, info=info)
         reason: EndReason = "pick_budget_spent"
@@ -129,6 +132,8 @@ class Executive:
             drops=len(state.dropped),
             steps=state.steps,
             total_s=time.perf_counter() - t_start,
+            disturbances=sum(len(s.disturbed_ids) for s in state.steps),
+            initial_state_hash=info.initial_state_hash,
         )
 
     def _emit(self, request, record, snapshot: bytes, on_step) -> None:
@@ -219,7 +224,9 @@ class Executive:
             t0,
         )
         if record.outcome != "picked_target":
-            self._return_to_observe(times, st, result, scene, step)
+            back = self._return_to_observe(times, st, result, scene, step)
+            disturbed = sorted(set(record.disturbed_ids) | set(back.disturbed_ids))
+            record = dataclasses.replace(record, disturbed_ids=disturbed)
         record = with_times(record, times, time.perf_counter() - t0)
         return record, snapshot
 
@@ -260,7 +267,9 @@ class Executive:
         except TorcError as exc:
             raise StepFailed(f"step {step}: execution failed: {exc}") from exc
 
-    def _return_to_observe(self, times, st: EpisodeState, result, scene, step: int) -> None:
+    def _return_to_observe(
+        self, times, st: EpisodeState, result, scene, step: int
+    ) -> m.ExecutionResult:
         """Move the arm out of the camera's view (the observe pose) for the next step."""
         info = st.info
         try:
@@ -283,6 +292,7 @@ class Executive:
         back = self._execute(times, [move.segment], 0, step)
         if back.reason:
             raise StepFailed(f"step {step}: moving to the observe pose failed: {back.reason}")
+        return back
 
     def _record(self, st, step, policy, choice, grasp, result, rationale, visible, times, t0):
         info = st.info
@@ -315,6 +325,7 @@ class Executive:
             target_visible=visible,
             service_s=dict(times),
             step_s=time.perf_counter() - t0,
+            disturbed_ids=list(result.disturbed_ids),
         )
 
     def _snapshot(self, obs, scene, info, reply: m.SelectReply, step: int, policy: str) -> bytes:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from services.common.runtime import service_main
 from services.sim.service import SCENE_DIR, SimConfig, SimService
+from services.sim.variation import add_variation_args, variation_configs
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
@@ -17,10 +18,18 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         action="store_false",
         help="simulate every body at every step (default: bodies at rest sleep)",
     )
+    add_variation_args(parser, perturb_mm=0.0, perturb_deg=0.0)
 
 
 def build(args: argparse.Namespace) -> SimService:
-    config = SimConfig(scene=args.scene, scene_dir=args.scene_dir, sleep=args.sleep)
+    perturb, depth_noise = variation_configs(args)
+    config = SimConfig(
+        scene=args.scene,
+        scene_dir=args.scene_dir,
+        sleep=args.sleep,
+        perturb=perturb,
+        depth_noise=depth_noise,
+    )
     return SimService(config, args.instance)
 
 

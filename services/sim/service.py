@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,9 @@ from protocol import messages as m
 from protocol.errors import NotFound
 from services.common.service import Endpoint, Service
 from services.robot import load_robot
+from services.sim.depth_noise import DEPTH_NOISE_STREAM, DepthNoiseConfig, apply_depth_noise
+from services.sim.disturbance import DisturbanceConfig, disturbed_objects
+from services.sim.perturb import InitialState, PerturbConfig, perturbed_reset
 from services.sim.scene import Pose, Scene, load_scene
 from services.sim.simulator import OBSERVE_Q, Simulator, TrajectorySegment
 
@@ -30,6 +33,12 @@ class SimConfig:
         width_px: camera image width [px].
         height_px: camera image height [px].
         sleep: let bodies at rest sleep (`services.sim.world`); False simulates all.
+        perturb: how each reset perturbs the scene's object poses from its seed
+            (`services.sim.perturb`); the default keeps the scene file's exact state.
+        depth_noise: the depth sensor model of observations (`services.sim.depth_noise`);
+            the default returns the rendered depth unchanged.
+        disturbance: when an object moved by an execution counts as disturbed
+            (`services.sim.disturbance`).
     """
 
     scene: str = "demo"
@@ -37,6 +46,9 @@ class SimConfig:
     width_px: int = 640
     height_px: int = 480
     sleep: bool = True
+    perturb: PerturbConfig = field(default_factory=PerturbConfig)
+    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
 
 
 def resolve_scene(name: str, scene_dir: Path) -> Path:
@@ -62,11 +74,16 @@ class SimService(Service):
         self.robot = load_robot()
         self._load(config.scene)
 
-    def _load(self, scene: str) -> None:
+    def _load(self, scene: str, seed: int = 0) -> None:
         self.scene: Scene = load_scene(resolve_scene(scene, self.config.scene_dir))
         c = self.config
         self.sim = Simulator(self.scene, self.robot, c.width_px, c.height_px, c.sleep)
-        self.sim.reset(OBSERVE_Q)
+        self._start(seed)
+
+    def _start(self, seed: int) -> None:
+        """Initial state of episode `seed`; observations count from here for their noise."""
+        self._seed, self._frames = seed, 0
+        self.initial: InitialState = perturbed_reset(self.sim, OBSERVE_Q, seed, self.config.perturb)
 
     def endpoints(self) -> list[Endpoint]:
         return [
@@ -79,14 +96,21 @@ class SimService(Service):
         ]
 
     def health_detail(self) -> dict[str, str]:
-        return {"scene": self.scene.name, "sim_time_s": f"{self.sim.data.time:.2f}"}
+        c = self.config
+        return {
+            "scene": self.scene.name,
+            "sim_time_s": f"{self.sim.data.time:.2f}",
+            "perturb": f"{c.perturb.shift_m * 1000:g} mm, {c.perturb.yaw_deg:g} deg",
+            "depth_noise": c.depth_noise.model,
+        }
 
     def reset(self, request: m.ResetRequest) -> m.EpisodeInfo:
-        """Reload the scene (or another) with the arm at the observe pose."""
+        """Reload the scene (or another) with the arm at the observe pose; the seed
+        perturbs the initial state and seeds the observations' noise (when configured)."""
         if request.scene and request.scene != self.scene.name:
-            self._load(request.scene)
+            self._load(request.scene, request.seed)
         else:
-            self.sim.reset(OBSERVE_Q)
+            self._start(request.seed)
         return self.episode_info(m.EpisodeInfoRequest())
 
     def episode_info(self, _request: m.EpisodeInfoRequest) -> m.EpisodeInfo:
@@ -105,16 +129,27 @@ class SimService(Service):
                 wall_height_m=float(b.wall_height_m),
             ),
             observe_q_rad=np.asarray(OBSERVE_Q, dtype=float),
+            initial_state_hash=self.initial.state_hash,
+            initial_state_note=self.initial.note,
         )
 
     def observe(self, _request: m.ObserveRequest) -> m.Observation:
-        """Render RGB, depth and ground-truth segmentation and read the joint state."""
+        """Render RGB, depth and ground-truth segmentation and read the joint state.
+
+        With depth noise on, the k-th observation since the reset draws its noise from
+        a generator seeded by (reset seed, k): an episode's frames are reproducible.
+        """
         f = self.sim.render()
         h, w = f.depth_m.shape
+        depth = f.depth_m
+        if self.config.depth_noise.enabled:
+            rng = np.random.default_rng([self._seed % 2**64, DEPTH_NOISE_STREAM, self._frames])
+            depth = apply_depth_noise(depth, f.K, rng, self.config.depth_noise)
+        self._frames += 1
         return m.Observation(
             stamp_s=float(f.time_s),
             rgb=f.rgb,
-            depth_m=f.depth_m.astype(np.float32),
+            depth_m=depth.astype(np.float32),
             segmentation=f.segmentation.astype(np.int32),
             camera=m.CameraInfo(
                 K=f.K.astype(float),
@@ -133,8 +168,15 @@ class SimService(Service):
             TrajectorySegment(times_s=s.times_s, q_rad=s.q_rad, gripper_after=s.gripper_after)
             for s in request.segments
         ]
+        before = self.sim.object_poses()
+        in_bin_before, _ = self.sim.classify_objects()
         out = self.sim.execute(segments)
         held = out.grasped_after_close if out.grasped_after_close is not None else 0
+        picked = {request.expected_object_id, held, out.held_object_id or 0}
+        disturbed = disturbed_objects(
+            before, out.object_poses, picked | set(in_bin_before) | set(out.dropped_ids),
+            self.config.disturbance,
+        )  # fmt: skip
         return m.ExecutionResult(
             held_object_id=int(held),
             in_bin_ids=[int(i) for i in out.in_bin_ids],
@@ -144,6 +186,7 @@ class SimService(Service):
             elapsed_s=time.perf_counter() - t0,
             sim_time_s=float(self.sim.data.time - sim_t0),
             reason=out.reason,
+            disturbed_ids=[int(i) for i in disturbed],
         )
 
     def state(self, _request: m.SimStateRequest) -> m.SimState:

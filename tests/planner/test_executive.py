@@ -17,7 +17,9 @@ TARGET = 1
 class ScriptedCell:
     """Test double: answers each service from scripts; records what was asked."""
 
-    def __init__(self, graspable_per_step, on_select=None, pick_fails=(), dropped=()):
+    def __init__(
+        self, graspable_per_step, on_select=None, pick_fails=(), dropped=(), disturbs=None
+    ):
         self.graspable_per_step = graspable_per_step  # list of sets of graspable ids
         self.on_select = on_select or (lambda req: req.candidates[0].object_id)
         self.pick_fails = set(pick_fails)
@@ -26,6 +28,11 @@ class ScriptedCell:
         self.calls: list[str] = []
         self.select_keys: list[str] = []
         self.in_bin: list[int] = []
+        # expected object id (0 = the move back) -> ids that execution reports disturbed
+        self.disturbs: dict[int, list[int]] = disturbs or {}
+
+    def disturbed_by(self, expected_id: int) -> list[int]:
+        return list(self.disturbs.get(expected_id, []))
 
     def publish(self, key, msg):
         self.calls.append(f"publish {key}")
@@ -36,7 +43,8 @@ class ScriptedCell:
         if endpoint == "reset":
             return m.EpisodeInfo(scene="s", target_id=TARGET, target_description="the mug",
                                  object_names={1: "mug", 2: "box", 3: "can"}, table_z_m=0.0,
-                                 bin=bin_spec(), observe_q_rad=np.zeros(7))  # fmt: skip
+                                 bin=bin_spec(), observe_q_rad=np.zeros(7),
+                                 initial_state_hash="feedc0de12345678")  # fmt: skip
         if endpoint == "observe":
             self.step += 1
             return observation()
@@ -76,7 +84,8 @@ class ScriptedCell:
             return m.ExecutionResult(held_object_id=held, in_bin_ids=list(self.in_bin),
                                      dropped_ids=sorted(self.dropped & {held}),
                                      final_q_rad=np.zeros(7), max_tracking_error_rad=0.0,
-                                     elapsed_s=0.0, sim_time_s=1.0, reason="")  # fmt: skip
+                                     elapsed_s=0.0, sim_time_s=1.0, reason="",
+                                     disturbed_ids=self.disturbed_by(held))  # fmt: skip
         raise AssertionError(f"unexpected call {key}")
 
     def _graspable(self):
@@ -171,3 +180,14 @@ def test_bad_pick_budget_is_rejected():
 
     with pytest.raises(InvalidRequest):
         run(ScriptedCell([{1}]), max_picks=0)
+
+
+def test_disturbances_of_a_step_and_the_initial_state_reach_the_result():
+    """A step's disturbed objects are those of its pick and of the way back (each once);
+    the episode sums them over steps and carries the reset's initial-state hash."""
+    cell = ScriptedCell([{2}, {1}], disturbs={2: [3], 0: [3, 5], 1: [4]})
+    _, result = run(cell)
+    assert result.success
+    assert [s.disturbed_ids for s in result.steps] == [[3, 5], [4]]
+    assert result.disturbances == 3
+    assert result.initial_state_hash == "feedc0de12345678"

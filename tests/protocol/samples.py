@@ -113,6 +113,7 @@ def step_record() -> m.StepRecord:
         target_visible=False,
         service_s={"grasp": 0.4},
         step_s=3.0,
+        disturbed_ids=[4],
     )
 
 
@@ -190,6 +191,7 @@ def all_messages() -> list[object]:
             elapsed_s=2.0,
             sim_time_s=5.0,
             reason="",
+            disturbed_ids=[2, 5],
         ),
         m.SelectRequest(
             episode_id="e",
@@ -229,5 +231,7 @@ def all_messages() -> list[object]:
             drops=0,
             steps=[step_record()],
             total_s=30.0,
+            disturbances=1,
+            initial_state_hash="0123456789abcdef",
         ),
     ]
