@@ -24,6 +24,7 @@ from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.manifest import Manifest
 from services.launch.supervisor import Supervisor
+from services.sim.variation import with_sim_flags
 
 EPISODE_TIMEOUT_S = 1800.0
 
@@ -56,13 +57,15 @@ class EpisodeJob:
 Done = Callable[[EpisodeJob, m.EpisodeResult | None, str, str], bool]
 
 
-def bench_manifest(manifest: Manifest) -> Manifest:
-    """`manifest` with the executive's step snapshots off (benchmarks need no pictures)."""
+def bench_manifest(manifest: Manifest, sim_flags: tuple[str, ...] = ()) -> Manifest:
+    """`manifest` with the executive's step snapshots off (benchmarks need no pictures) and
+    `sim_flags` (`services.sim.variation.sim_flags`: perturbation, depth noise) given to
+    its simulator."""
     services = tuple(
         dataclasses.replace(s, args=(*s.args, "--no-snapshots")) if s.name == K.PLANNER else s
         for s in manifest.services
     )
-    return dataclasses.replace(manifest, services=services)
+    return with_sim_flags(dataclasses.replace(manifest, services=services), sim_flags)
 
 
 class CellPool:

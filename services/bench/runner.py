@@ -27,6 +27,7 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import ConfigError, TorcError
 from services.bench.cells import CellPool, EpisodeJob, bench_manifest
+from services.bench.fingerprint import code_fingerprint
 from services.bench.records import (
     EpisodeRecord,
     StepTimes,
@@ -35,14 +36,15 @@ from services.bench.records import (
     finished_keys,
     load_records,
 )
-from services.bench.report import write_report
-from services.bench.stats import markdown_table, summarize
+from services.bench.report import markdown_summary, write_report
 from services.common.service import VERSION
 from services.launch.manifest import Manifest, load_manifest
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
 from services.planner.policies.oracle import reference_pick_count
+from services.sim.perturb import BENCH_SHIFT_M, BENCH_YAW_DEG
 from services.sim.scene import Scene, load_scene
 from services.sim.service import SCENE_DIR
+from services.sim.variation import add_variation_args, sim_flags, variation_configs
 
 EPILOG = """examples:
   torc bench --trials 2 --limit 5             RANDOM and ORACLE, first 5 dataset scenes
@@ -71,6 +73,12 @@ class BenchPlan:
         cells: cells side by side.
         seed: run seed; episode seeds derive from it, the scene and the trial.
         max_picks: pick budget per episode.
+        perturb_mm: half-range of each object's planar shift per trial [mm]
+            (`services.sim.perturb`); on by default so that trials are independent.
+        perturb_deg: half-range of each object's yaw per trial [deg].
+        depth_noise: the simulated camera's depth model ("none" or "kinect").
+        allow_code_change: resume a folder whose episodes other code made (the header
+            then lists every code fingerprint that contributed).
     """
 
     policies: tuple[str, ...]
@@ -80,6 +88,18 @@ class BenchPlan:
     cells: int
     seed: int = 0
     max_picks: int = 10
+    perturb_mm: float = BENCH_SHIFT_M * 1000.0
+    perturb_deg: float = BENCH_YAW_DEG
+    depth_noise: str = "none"
+    allow_code_change: bool = False
+
+    @property
+    def sim_flags(self) -> tuple[str, ...]:
+        """The simulator flags of every cell: this plan's perturbation and depth noise."""
+        return sim_flags(argparse.Namespace(**{
+            "perturb_mm": self.perturb_mm, "perturb_deg": self.perturb_deg,
+            "depth_noise": self.depth_noise,
+        }))  # fmt: skip
 
     @property
     def jsonl(self) -> Path:
@@ -159,7 +179,15 @@ def _record(
     job: EpisodeJob, result: m.EpisodeResult, oracle: int | None, versions, ns
 ) -> EpisodeRecord:
     steps = tuple(
-        StepTimes(s.step, s.policy, s.object_id, s.outcome, dict(s.service_s), s.step_s)
+        StepTimes(
+            s.step,
+            s.policy,
+            s.object_id,
+            s.outcome,
+            dict(s.service_s),
+            s.step_s,
+            tuple(int(i) for i in s.disturbed_ids),
+        )
         for s in result.steps
     )
     return EpisodeRecord(
@@ -167,6 +195,7 @@ def _record(
         success=result.success, reason=result.reason, detail=result.detail,
         picks=result.picks, drops=result.drops, oracle_picks=oracle,
         episode_s=result.total_s, steps=steps, versions=versions, cell=ns,
+        disturbances=result.disturbances, initial_state=result.initial_state_hash,
     )  # fmt: skip
 
 
@@ -188,28 +217,45 @@ def check_policies(pool: CellPool, policies: tuple[str, ...], log) -> tuple[str,
 
 
 def _run_header(plan: BenchPlan) -> dict[str, object]:
-    return {"seed": plan.seed, "max_picks": plan.max_picks}
+    """The settings every episode of one results folder must share."""
+    return {
+        "seed": plan.seed, "max_picks": plan.max_picks, "perturb_mm": plan.perturb_mm,
+        "perturb_deg": plan.perturb_deg, "depth_noise": plan.depth_noise,
+    }  # fmt: skip
 
 
-def _check_resume(plan: BenchPlan) -> None:
-    """Refuse to mix runs with another seed or pick budget in one folder."""
+def _check_resume(plan: BenchPlan, code: str) -> None:
+    """Refuse to mix runs with other settings, or (unless allowed) other code, in one folder.
+
+    `bench.json` holds the settings and the list of code fingerprints
+    (`services.bench.fingerprint`) whose episodes are in the folder.
+    """
     path = plan.out_dir / "bench.json"
     header = _run_header(plan)
+    codes = [code]
     if path.exists():
         old = json.loads(path.read_text())
+        old_codes = old.pop("code", [])
         if old != header:
             raise ConfigError(
                 f"{plan.out_dir} holds a run with {old}; this one has {header}: "
                 "use another --out or the same settings"
             )
-    else:
-        path.write_text(json.dumps(header) + "\n")
+        if old_codes and code not in old_codes and not plan.allow_code_change:
+            raise ConfigError(
+                f"{plan.out_dir} holds episodes of other code (fingerprint "
+                f"{', '.join(old_codes)}; this code is {code}): use another --out, or "
+                "--allow-code-change to pool them (each record names its git commit)"
+            )
+        codes = old_codes + [c for c in codes if c not in old_codes]
+    path.write_text(json.dumps({**header, "code": codes}) + "\n")
 
 
 def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=print) -> Path:
     """Run what `plan` asks (skipping finished episodes) and write the report; its path."""
     plan.out_dir.mkdir(parents=True, exist_ok=True)
-    _check_resume(plan)
+    code = code_fingerprint()
+    _check_resume(plan, code)
     if drop_torn_tail(plan.jsonl):
         log(f"[bench] cut a torn last line from {plan.jsonl} (an interrupted write)")
     scenes = [load_scene(p) for p in plan.scene_paths]
@@ -229,11 +275,14 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         f"{len(todo)} to run in {plan.cells} cell(s)"
     )
     if todo:
-        versions = {"torc": VERSION, "mujoco": mujoco.__version__, "git": _git_commit()}
+        versions = {
+            "torc": VERSION, "mujoco": mujoco.__version__, "git": _git_commit(), "code": code,
+        }  # fmt: skip
         gen = {s.name: s.provenance.generator if s.provenance else "hand-built" for s in scenes}
         t0 = time.monotonic()
         cells = min(plan.cells, len(todo))
-        with CellPool(cells, bench_manifest(manifest), plan.out_dir / "logs") as pool:
+        cell_manifest = bench_manifest(manifest, plan.sim_flags)
+        with CellPool(cells, cell_manifest, plan.out_dir / "logs") as pool:
             log(f"[bench] {cells} cell(s) up in {time.monotonic() - t0:.0f} s")
             ready = check_policies(pool, plan.policies, log)
             todo = [j for j in todo if j.policy in ready]
@@ -275,7 +324,7 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         "(simulation and execution excluded)",
     ]
     html = write_report(records, plan.out_dir, notes=notes)
-    print(markdown_table(summarize(records)))
+    print(markdown_summary(records))
     log(f"[bench] report: {html}")
     return html
 
@@ -309,6 +358,14 @@ def add_bench_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--manifest", default=DEFAULT_MANIFEST, help=f"services of each cell ({DEFAULT_MANIFEST})"
     )
+    add_variation_args(
+        parser, perturb_mm=BENCH_SHIFT_M * 1000.0, perturb_deg=BENCH_YAW_DEG,
+        why="; trials of a scene must start from different states",
+    )  # fmt: skip
+    parser.add_argument(
+        "--allow-code-change", action="store_true",
+        help="resume a results folder that other code started (refused by default)",
+    )  # fmt: skip
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -317,6 +374,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     try:
         if args.trials < 1 or args.cells < 1 or (args.limit is not None and args.limit < 1):
             raise ConfigError("--trials, --cells and --limit must be >= 1")
+        variation_configs(args)  # --perturb-mm, --perturb-deg: refused here, not in each cell
         manifest = load_manifest(manifest_path(args.manifest))
         served = [s.name for s in manifest.services]
         unknown = [p for p in policies if K.policy_service(p) not in served]
@@ -330,6 +388,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             policies=policies, trials=args.trials,
             scene_paths=tuple(find_scenes(args.scenes, args.limit)), out_dir=args.out,
             cells=args.cells, seed=args.seed, max_picks=args.max_picks,
+            perturb_mm=args.perturb_mm, perturb_deg=args.perturb_deg,
+            depth_noise=args.depth_noise, allow_code_change=args.allow_code_change,
         )  # fmt: skip
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

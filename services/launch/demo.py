@@ -18,6 +18,7 @@ from protocol.router import Router
 from services.launch.manifest import load_manifest
 from services.launch.supervisor import Supervisor
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
+from services.sim.variation import add_variation_args, sim_flags, with_sim_flags
 
 EPISODE_TIMEOUT_S = 1800.0
 
@@ -40,6 +41,10 @@ def add_demo_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ns", default="demo", help="cell namespace (default demo)")
     parser.add_argument("--manifest", default=DEFAULT_MANIFEST, help="services to start")
     parser.add_argument("--ready-timeout", type=float, default=120.0, help="[s] to come up")
+    add_variation_args(
+        parser, perturb_mm=0.0, perturb_deg=0.0,
+        why="; the demo shows the scene as its file has it",
+    )  # fmt: skip
 
 
 def format_step(record: m.StepRecord) -> str:
@@ -58,7 +63,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     try:
-        manifest = load_manifest(manifest_path(args.manifest))
+        manifest = with_sim_flags(load_manifest(manifest_path(args.manifest)), sim_flags(args))
         K.check_name(args.ns, "namespace")
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -3,6 +3,7 @@ real run (slow) that is resumed."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from protocol.errors import ConfigError
+from services.bench.fingerprint import code_fingerprint
 from services.bench.records import load_records
 from services.bench.runner import BenchPlan, _check_resume, episode_seed, find_scenes
 from services.launch.cli import main
@@ -47,13 +49,26 @@ def test_unknown_policy_and_bad_counts_exit_2(capsys):
     assert main(["bench", "--trials", "0"]) == 2
 
 
-def test_resume_refuses_another_seed(tmp_path: Path):
-    """A results folder keeps one run's seed and pick budget."""
+def test_resume_refuses_another_seed_or_perturbation(tmp_path: Path):
+    """A results folder keeps one run's seed, pick budget and initial-state variation."""
     plan = BenchPlan(("random",), 1, (), tmp_path, 1, seed=0, max_picks=10)
-    _check_resume(plan)
-    _check_resume(plan)  # same settings: fine
+    _check_resume(plan, "aaaa")
+    _check_resume(plan, "aaaa")  # same settings: fine
     with pytest.raises(ConfigError, match="another --out"):
-        _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1, seed=5, max_picks=10))
+        _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1, seed=5, max_picks=10), "aaaa")
+    with pytest.raises(ConfigError, match="another --out"):
+        _check_resume(dataclasses.replace(plan, perturb_mm=0.0), "aaaa")
+
+
+def test_resume_refuses_other_code_unless_allowed(tmp_path: Path):
+    """Episodes of other code are not pooled silently; when allowed, both are listed."""
+    plan = BenchPlan(("random",), 1, (), tmp_path, 1)
+    _check_resume(plan, "aaaa")
+    with pytest.raises(ConfigError, match="--allow-code-change"):
+        _check_resume(plan, "bbbb")
+    _check_resume(dataclasses.replace(plan, allow_code_change=True), "bbbb")
+    assert json.loads((tmp_path / "bench.json").read_text())["code"] == ["aaaa", "bbbb"]
+    _check_resume(plan, "bbbb")  # bbbb's episodes are in the folder now
 
 
 def bench(scenes: Path, out: Path, trials: int) -> subprocess.CompletedProcess:
@@ -91,7 +106,18 @@ def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
         assert r.success or r.reason != "target_picked"
         assert r.versions["torc"] and r.versions["generator"] == GENERATOR_VERSION
     assert "oracle (reference bound)" in (out / "report.html").read_text()
-    assert json.loads((out / "bench.json").read_text()) == {"seed": 0, "max_picks": 6}
+    header = json.loads((out / "bench.json").read_text())
+    assert header == {
+        "seed": 0, "max_picks": 6, "perturb_mm": 3.0, "perturb_deg": 3.0,
+        "depth_noise": "none", "code": [code_fingerprint()],
+    }  # fmt: skip
+    # Trials start from different perturbed states; the policies of one trial from the same.
+    states = {(r.scene, r.trial, r.policy): r.initial_state for r in records}
+    for scene in {r.scene for r in records}:
+        t0, t1 = (states[(scene, t, "random")] for t in (0, 1))
+        assert t0 and t1 and t0 != t1
+        assert states[(scene, 0, "oracle")] == t0
+    assert all(r.measured_disturbances for r in records)
 
 
 class PoolWithPolicies:
