@@ -34,6 +34,7 @@ GRASP_PLAN = "plan"
 MOTION_PICK, MOTION_MOVE = "pick", "move"
 PLANNER_RUN, PLANNER_SET_POLICY, PLANNER_EVENTS = "run_episode", "set_policy", "events"
 POLICY_SELECT = "select"
+VLM_GENERATE = "generate"
 
 
 def check_name(value: str, what: str) -> str:

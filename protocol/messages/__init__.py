@@ -40,6 +40,7 @@ from protocol.messages.scene import (
     SimStateRequest,
 )
 from protocol.messages.sensing import CameraInfo, Observation, ObserveRequest
+from protocol.messages.vlm import VlmImage, VlmReply, VlmRequest
 from protocol.messages.volume import Boundary, BoundarySide, OcclusionVolume
 
 __all__ = [
@@ -87,4 +88,7 @@ __all__ = [
     "StepEvent",
     "StepRecord",
     "TrajectorySegment",
+    "VlmImage",
+    "VlmReply",
+    "VlmRequest",
 ]
