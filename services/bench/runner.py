@@ -50,6 +50,8 @@ EPILOG = """examples:
   torc bench --trials 2 --limit 5             RANDOM and ORACLE, first 5 dataset scenes
   torc bench --policies random --out out/r    one policy into its own folder
   torc bench                                  the paper's run: 40 scenes x 10 trials
+  torc bench --scenes data/unfiltered         the unfiltered split (no ORACLE filter)
+  torc bench --perturb-mm 0 --perturb-deg 0   every trial from the exact scene file
 
 Results: DIR/episodes.jsonl (one line per episode), DIR/report.html with the summary
 table and the plots (success_rate.png, picks.png, compute_time.png, drop_rate.png),
