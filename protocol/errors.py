@@ -91,6 +91,38 @@ class ConfigError(TorcError):
     code = "config"
 
 
+class VlmNotConfigured(ServiceUnavailable):
+    """The VLM gateway runs without a usable backend (none chosen, no API key, no model);
+    `why` in the evidence says what to set."""
+
+    code = "vlm_not_configured"
+
+
+class VlmCacheMiss(NotFound):
+    """The replay backend has no recorded answer for this request (`key` in the evidence)."""
+
+    code = "vlm_cache_miss"
+
+
+class VlmQuotaExhausted(TorcError):
+    """The provider's daily quota is spent; retrying before it resets cannot succeed."""
+
+    code = "vlm_quota_exhausted"
+
+
+class VlmProviderError(TorcError):
+    """The model provider refused or failed the call (after the retries it allows)."""
+
+    code = "vlm_provider"
+
+
+class VlmBadAnswer(TorcError):
+    """The model answered, but not with JSON that satisfies the request's schema;
+    `problem` says what was wrong and `text` holds (the start of) the answer."""
+
+    code = "vlm_bad_answer"
+
+
 ERROR_CLASSES: dict[str, type[TorcError]] = {
     cls.code: cls
     for cls in (
@@ -104,5 +136,10 @@ ERROR_CLASSES: dict[str, type[TorcError]] = {
         RequestTimeout,
         ServiceUnavailable,
         ConfigError,
+        VlmNotConfigured,
+        VlmCacheMiss,
+        VlmQuotaExhausted,
+        VlmProviderError,
+        VlmBadAnswer,
     )
 }

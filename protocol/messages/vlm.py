@@ -63,13 +63,14 @@ class VlmReply:
             canonical JSON text ("" when the request had no schema).
         backend: the backend that answered ("gemini", "openai", "replay").
         model: the model that answered.
-        cached: True when the answer came from the cache (no provider call).
+        cached: True when this request made no provider call: the answer came from the
+            cache, or from an identical request that was in flight at the same time.
         input_tokens: prompt tokens the provider counted (as recorded, for cached answers).
         output_tokens: answer tokens.
         latency_s: wall time of this request in the gateway [s].
         provider_latency_s: wall time of the provider call that produced the answer [s]
             (as recorded, for cached answers).
-        cost_usd: estimated cost of this request [USD] (0 for a cache hit).
+        cost_usd: estimated cost of this request [USD] (0 when `cached`).
     """
 
     text: str

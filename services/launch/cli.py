@@ -41,6 +41,12 @@ COMMANDS = {
         "add_bench_args",
         "run selection policies on the scene dataset; JSONL per episode, HTML report",
     ),
+    "vlm": (
+        "services.vlm_gateway.cli",
+        "cmd_vlm",
+        "add_vlm_cli_args",
+        "inspect, export and import the VLM gateway's answer cache",
+    ),
     "dataset": (
         "services.bench.dataset",
         "cmd_dataset",

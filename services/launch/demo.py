@@ -19,6 +19,7 @@ from services.launch.manifest import load_manifest
 from services.launch.supervisor import Supervisor
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
 from services.sim.variation import add_variation_args, sim_flags, with_sim_flags
+from services.vlm_gateway.config import add_vlm_args, vlm_flags, with_vlm_flags
 
 EPISODE_TIMEOUT_S = 1800.0
 
@@ -45,6 +46,7 @@ def add_demo_args(parser: argparse.ArgumentParser) -> None:
         parser, perturb_mm=0.0, perturb_deg=0.0,
         why="; the demo shows the scene as its file has it",
     )  # fmt: skip
+    add_vlm_args(parser, with_defaults=False)
 
 
 def format_step(record: m.StepRecord) -> str:
@@ -64,6 +66,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     try:
         manifest = with_sim_flags(load_manifest(manifest_path(args.manifest)), sim_flags(args))
+        manifest = with_vlm_flags(manifest, vlm_flags(args))
         K.check_name(args.ns, "namespace")
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -17,6 +17,7 @@ from protocol.router import Router
 from services.launch.manifest import Manifest, check_modules, load_manifest
 from services.launch.status import HEALTH_TIMEOUT_S, format_status, service_status
 from services.launch.supervisor import REPO_ROOT, Supervisor
+from services.vlm_gateway.config import add_vlm_args, vlm_flags, with_vlm_flags
 
 DEFAULT_PORT = 7447
 DEFAULT_NS = "cell0"
@@ -90,6 +91,7 @@ def add_up_args(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_READY_TIMEOUT_S,
         help=f"how long to wait for every service [s] (default {DEFAULT_READY_TIMEOUT_S:g})",
     )
+    add_vlm_args(parser, with_defaults=False)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -103,7 +105,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     """
     try:
         check_name(args.ns, "namespace")
-        manifest = load_manifest(manifest_path(args.manifest))
+        manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
         check_modules(manifest, [str(REPO_ROOT), *sys.path])
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,1 +1,2 @@
-"""The only code that talks to a VLM provider (backends arrive in a later issue)."""
+"""The only code that talks to a VLM provider: backends (Gemini, OpenAI-compatible, replay),
+the answer cache, rate limits, the retry loop and cost accounting."""
