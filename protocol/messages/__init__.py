@@ -25,6 +25,7 @@ from protocol.messages.planner import (
     SetPolicyRequest,
     StepEvent,
     StepRecord,
+    VlmUsage,
 )
 from protocol.messages.scene import (
     BinSpec,
@@ -91,4 +92,5 @@ __all__ = [
     "VlmImage",
     "VlmReply",
     "VlmRequest",
+    "VlmUsage",
 ]

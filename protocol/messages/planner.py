@@ -47,6 +47,44 @@ class BlockedBy:
     weight: float
 
 
+@struct
+class VlmUsage:
+    """What a policy's vision-language model calls cost in one choice (or one step).
+
+    Attributes:
+        calls: gateway requests made (answers received or not).
+        cached: answers that came from the gateway's cache.
+        input_tokens: prompt tokens over the calls.
+        output_tokens: answer tokens over the calls.
+        latency_s: gateway wall time summed over the calls [s].
+        cost_usd: estimated cost summed over the calls [USD].
+        backend: backend of the last answer ("" when none came).
+        model: model of the last answer ("" when none came).
+    """
+
+    calls: int = 0
+    cached: int = 0
+    input_tokens: int = 0
+    output_tokens: int = 0
+    latency_s: float = 0.0
+    cost_usd: float = 0.0
+    backend: str = ""
+    model: str = ""
+
+    def plus(self, other: VlmUsage) -> VlmUsage:
+        """Both usages summed; backend and model of `other` where it names them."""
+        return VlmUsage(
+            calls=self.calls + other.calls,
+            cached=self.cached + other.cached,
+            input_tokens=self.input_tokens + other.input_tokens,
+            output_tokens=self.output_tokens + other.output_tokens,
+            latency_s=self.latency_s + other.latency_s,
+            cost_usd=self.cost_usd + other.cost_usd,
+            backend=other.backend or self.backend,
+            model=other.model or self.model,
+        )
+
+
 @message("torc.SelectRequest", version=2)
 class SelectRequest:
     """Ask a selection policy which object to remove next.
@@ -63,6 +101,9 @@ class SelectRequest:
         seed: seed for any randomness in the choice.
         boundaries: perception's mask boundaries between the objects of `visible_ids`.
         occlusion_m3: object id -> volume of its occlusion region [m³], for `visible_ids`.
+        labelled_png: the camera image with each object of the segmentation outlined and
+            its id drawn, PNG-encoded; only sent to policies that read images (the
+            executive's `image_policies`), else empty.
     """
 
     episode_id: str
@@ -76,6 +117,7 @@ class SelectRequest:
     seed: int
     boundaries: list[Boundary] = field(default_factory=list)
     occlusion_m3: dict[int, float] = field(default_factory=dict)
+    labelled_png: bytes = b""
 
 
 EdgeKind = Literal["below", "behind", "blocked_by", "hidden_target"]
@@ -109,6 +151,9 @@ class SelectReply:
         rationale: why (free text, for logs).
         graph: the dependency graph the choice was made on (empty for policies without one).
         path: the path from the target to the chosen object that decided it (may be empty).
+        vlm: the vision-language model calls behind the choice (zero for other policies).
+        fallback: "" when `policy` chose itself; else the fallback policy that chose after
+            the VLM failed (`rationale` says why).
     """
 
     object_id: int
@@ -116,6 +161,8 @@ class SelectReply:
     rationale: str
     graph: list[GraphEdge] = field(default_factory=list)
     path: list[int] = field(default_factory=list)
+    vlm: VlmUsage = field(default_factory=VlmUsage)
+    fallback: str = ""
 
 
 @message("torc.SetPolicyRequest")
@@ -171,6 +218,10 @@ class StepRecord:
         step_s: wall time of the whole step [s].
         disturbed_ids: objects this step's motions moved or turned without picking them
             (`ExecutionResult.disturbed_ids` of the pick and of the way back).
+        vlm: the policy's vision-language model calls in this step, summed over its
+            choices (zero for policies without a VLM).
+        fallback: the fallback policy that chose in this step after the VLM failed ("" if
+            none did).
     """
 
     step: int
@@ -186,6 +237,8 @@ class StepRecord:
     service_s: dict[str, float]
     step_s: float
     disturbed_ids: list[int]
+    vlm: VlmUsage = field(default_factory=VlmUsage)
+    fallback: str = ""
 
 
 @message("torc.StepEvent")

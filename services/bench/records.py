@@ -5,7 +5,9 @@ the episodes in flight; `load_records` skips a torn last line and `finished_keys
 resumed run which (scene, policy, trial) episodes to skip. Lines of the older
 "torc.bench.episode/1" still load: they lack the disturbance counts and the initial-state
 hash, which take their defaults, and the record keeps its /1 schema so that statistics can
-tell "no disturbance" from "not measured".
+tell "no disturbance" from "not measured". A step's VLM accounting (`vlm_calls` ...,
+`fallback`) is optional in either schema: steps of policies without a VLM, and lines
+written before VLM policies existed, take zeros (they made no VLM call).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol import messages as m
 from protocol.errors import ConfigError
 
 SCHEMA = "torc.bench.episode/2"
@@ -45,6 +48,12 @@ class StepTimes:
         step_s: wall time of the whole step [s].
         disturbed_ids: objects other than the picked one that moved more than the
             simulator's disturbance threshold in this step, each once.
+        vlm_calls: VLM gateway requests the policy made in this step.
+        vlm_input_tokens: their prompt tokens.
+        vlm_output_tokens: their answer tokens.
+        vlm_latency_s: their gateway wall time summed [s].
+        vlm_cost_usd: their estimated cost [USD].
+        fallback: the fallback policy that chose after the VLM failed ("" if none).
     """
 
     step: int
@@ -54,6 +63,31 @@ class StepTimes:
     service_s: dict[str, float]
     step_s: float
     disturbed_ids: tuple[int, ...] = ()
+    vlm_calls: int = 0
+    vlm_input_tokens: int = 0
+    vlm_output_tokens: int = 0
+    vlm_latency_s: float = 0.0
+    vlm_cost_usd: float = 0.0
+    fallback: str = ""
+
+    @classmethod
+    def of(cls, record: m.StepRecord) -> StepTimes:
+        """The kept part of an executive's step record, VLM accounting included."""
+        return cls(
+            step=record.step,
+            policy=record.policy,
+            object_id=record.object_id,
+            outcome=record.outcome,
+            service_s=dict(record.service_s),
+            step_s=record.step_s,
+            disturbed_ids=tuple(int(i) for i in record.disturbed_ids),
+            vlm_calls=record.vlm.calls,
+            vlm_input_tokens=record.vlm.input_tokens,
+            vlm_output_tokens=record.vlm.output_tokens,
+            vlm_latency_s=record.vlm.latency_s,
+            vlm_cost_usd=record.vlm.cost_usd,
+            fallback=record.fallback,
+        )
 
     @property
     def compute_s(self) -> float:
@@ -254,6 +288,12 @@ def _step(raw: Any, where: str, disturbed_default: Any) -> StepTimes:
         ),
         step_s=_read(raw, "step_s", float, where=where),
         disturbed_ids=_read(raw, "disturbed_ids", _object_ids, disturbed_default, where=where),
+        vlm_calls=_read(raw, "vlm_calls", _count, 0, where=where),
+        vlm_input_tokens=_read(raw, "vlm_input_tokens", _count, 0, where=where),
+        vlm_output_tokens=_read(raw, "vlm_output_tokens", _count, 0, where=where),
+        vlm_latency_s=_read(raw, "vlm_latency_s", _seconds, 0.0, where=where),
+        vlm_cost_usd=_read(raw, "vlm_cost_usd", _seconds, 0.0, where=where),
+        fallback=_read(raw, "fallback", str, "", where=where),
     )
 
 
@@ -262,6 +302,15 @@ def _count(value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise ValueError(f"need a non-negative integer, got {value!r}")
     return value
+
+
+def _seconds(value: Any) -> float:
+    """A finite non-negative number (a time or a cost)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"need a number, got {value!r}")
+    if not 0.0 <= float(value) < float("inf"):
+        raise ValueError(f"need a finite number >= 0, got {value!r}")
+    return float(value)
 
 
 def _hex(value: Any) -> str:

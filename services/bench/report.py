@@ -43,6 +43,7 @@ from services.bench.stats import (
     summarize,
     summary_rows,
 )
+from services.bench.vlm_usage import VLM_COLUMNS, VLM_NOTE, vlm_rows, vlm_summaries
 
 CAPTIONS = {
     "success": "Success rate per policy with scene-bootstrap 95 % intervals; the dashed line "
@@ -173,6 +174,7 @@ def write_report(
         ),
         "<p>Mean wall time per step; sim renders and plays the motion back (execution), "
         "the others are computation.</p>",
+        *_vlm_section(records),
         "<h2>Figures</h2>",
     ]
     figures = [
@@ -212,14 +214,30 @@ def _comparison_section(comparisons: Sequence[PairedComparison]) -> list[str]:
     ]
 
 
+def _vlm_section(records: Sequence[EpisodeRecord]) -> list[str]:
+    """The VLM calls, tokens and latency per step of the policies that made VLM calls."""
+    summaries = vlm_summaries(records)
+    if not summaries:
+        return []
+    return [
+        "<h2>VLM calls per step</h2>",
+        _html_table(VLM_COLUMNS, vlm_rows(summaries)),
+        f"<p>{html.escape(VLM_NOTE)}</p>",
+    ]
+
+
 def markdown_summary(
     records: Sequence[EpisodeRecord], resamples: int = RESAMPLES, seed: int = SEED
 ) -> str:
-    """The tables the CLI prints: summary, drops and disturbances, paired comparisons."""
+    """The tables the CLI prints: summary, drops and disturbances, paired comparisons, and
+    the VLM calls per step when a policy made any."""
     tables = [markdown_table(summarize(records, resamples, seed))]
     comparisons = compare_all(records, resamples, seed)
     if comparisons:
         tables.append(markdown(COMPARISON_COLUMNS, comparison_rows(comparisons)))
+    vlm = vlm_summaries(records)
+    if vlm:
+        tables.append(markdown(VLM_COLUMNS, vlm_rows(vlm)))
     return "\n\n".join(tables)
 
 

@@ -45,6 +45,7 @@ from services.sim.perturb import BENCH_SHIFT_M, BENCH_YAW_DEG
 from services.sim.scene import Scene, load_scene
 from services.sim.service import SCENE_DIR
 from services.sim.variation import add_variation_args, sim_flags, variation_configs
+from services.vlm_gateway.config import add_vlm_args, vlm_flags, with_vlm_flags
 
 EPILOG = """examples:
   torc bench --trials 2 --limit 5             RANDOM and ORACLE, first 5 dataset scenes
@@ -180,18 +181,7 @@ def _hms(seconds: float) -> str:
 def _record(
     job: EpisodeJob, result: m.EpisodeResult, oracle: int | None, versions, ns
 ) -> EpisodeRecord:
-    steps = tuple(
-        StepTimes(
-            s.step,
-            s.policy,
-            s.object_id,
-            s.outcome,
-            dict(s.service_s),
-            s.step_s,
-            tuple(int(i) for i in s.disturbed_ids),
-        )
-        for s in result.steps
-    )
+    steps = tuple(StepTimes.of(s) for s in result.steps)
     return EpisodeRecord(
         scene=job.scene, policy=job.policy, trial=job.trial, seed=job.seed,
         success=result.success, reason=result.reason, detail=result.detail,
@@ -368,6 +358,7 @@ def add_bench_args(parser: argparse.ArgumentParser) -> None:
         "--allow-code-change", action="store_true",
         help="resume a results folder that other code started (refused by default)",
     )  # fmt: skip
+    add_vlm_args(parser, with_defaults=False)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -377,7 +368,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.trials < 1 or args.cells < 1 or (args.limit is not None and args.limit < 1):
             raise ConfigError("--trials, --cells and --limit must be >= 1")
         variation_configs(args)  # --perturb-mm, --perturb-deg: refused here, not in each cell
-        manifest = load_manifest(manifest_path(args.manifest))
+        # --vlm-*: given to every cell's gateway (bench_manifest keeps the gateway's args)
+        manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
         served = [s.name for s in manifest.services]
         unknown = [p for p in policies if K.policy_service(p) not in served]
         if not policies or unknown:

@@ -29,6 +29,9 @@ class ExecutiveConfig:
         timeouts: per-request timeouts.
         max_choices_per_step: objects tried per step when motion planning fails for a choice.
         snapshots: attach an annotated camera image to every step event.
+        image_policies: policies whose select requests carry the labelled camera image
+            (`SelectRequest.labelled_png`); the others get none, which keeps their
+            requests small.
     """
 
     ns: str = "cell0"
@@ -36,3 +39,4 @@ class ExecutiveConfig:
     timeouts: Timeouts = field(default_factory=Timeouts)
     max_choices_per_step: int = 3
     snapshots: bool = True
+    image_policies: tuple[str, ...] = ("vlm_select", "vlm_grasps", "vlm_fixes_dg")

@@ -27,6 +27,7 @@ from services.planner.episode import (
     with_times,
 )
 from services.planner.graph_overlay import draw_graph
+from services.planner.labelled_image import labelled_png
 from services.planner.overlay import annotate, png_bytes
 from services.planner.select_request import candidates_of, select_request
 
@@ -181,9 +182,12 @@ class Executive:
         policy = self.policy
         excluded: set[int] = set()
         failures: list[str] = []
+        image = labelled_png(obs.rgb, scene.labels) if policy in self.config.image_policies else b""
+        vlm, fallback = m.VlmUsage(), ""
         for _ in range(self.config.max_choices_per_step):
-            reply = self._choose(st, scene, plan, excluded, policy, times)
+            reply = self._choose(st, scene, plan, excluded, policy, times, image)
             choice, rationale = reply.object_id, reply.rationale
+            vlm, fallback = vlm.plus(reply.vlm), reply.fallback or fallback
             grasps = plan.for_object(choice).grasps
             try:
                 pick = self._call(
@@ -227,10 +231,11 @@ class Executive:
             back = self._return_to_observe(times, st, result, scene, step)
             disturbed = sorted(set(record.disturbed_ids) | set(back.disturbed_ids))
             record = dataclasses.replace(record, disturbed_ids=disturbed)
+        record = dataclasses.replace(record, vlm=vlm, fallback=fallback)
         record = with_times(record, times, time.perf_counter() - t0)
         return record, snapshot
 
-    def _choose(self, st, scene, plan, excluded, policy, times) -> m.SelectReply:
+    def _choose(self, st, scene, plan, excluded, policy, times, image=b"") -> m.SelectReply:
         info = st.info
         target = plan.for_object(info.target_id)
         if target is not None and target.grasps and info.target_id not in excluded:
@@ -240,7 +245,7 @@ class Executive:
         candidates = candidates_of(info, scene, plan, excluded | st.removed)
         if not candidates:
             raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
-        request = select_request(st, scene, plan, candidates)
+        request = select_request(st, scene, plan, candidates, image)
         try:
             reply = self._call(
                 times,

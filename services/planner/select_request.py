@@ -29,7 +29,11 @@ def candidates_of(
 
 
 def select_request(
-    st: EpisodeState, scene: m.SceneState, plan: m.GraspPlan, candidates: list[m.Candidate]
+    st: EpisodeState,
+    scene: m.SceneState,
+    plan: m.GraspPlan,
+    candidates: list[m.Candidate],
+    labelled_png: bytes = b"",
 ) -> m.SelectRequest:
     """The request for step `len(st.steps)` of the episode in `st`.
 
@@ -38,6 +42,7 @@ def select_request(
         scene: perception's scene state of this step.
         plan: the grasp plan of this step.
         candidates: the objects the policy may choose.
+        labelled_png: the labelled camera image for policies that read it (else empty).
     """
     on_table = {o.object_id for o in scene.objects} - st.removed
     graspable = {g.object_id for g in plan.objects if g.grasps}
@@ -63,4 +68,5 @@ def select_request(
             b for b in scene.boundaries if b.a.object_id in on_table and b.b.object_id in on_table
         ],
         occlusion_m3={oid: v for oid, v in sorted(region.items()) if oid in on_table},
+        labelled_png=labelled_png,
     )

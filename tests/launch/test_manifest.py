@@ -38,6 +38,9 @@ def test_default_manifest_start_order():
         "policy/dg_select",
         "policy/oracle",
         "vlm_gateway",
+        "policy/vlm_select",
+        "policy/vlm_grasps",
+        "policy/vlm_fixes_dg",
         "planner",
     ]
     assert DEFAULT_MANIFEST.spec("policy/random").module == "services.planner.policies.random"

@@ -99,6 +99,19 @@ def traj_segment() -> m.TrajectorySegment:
     )
 
 
+def vlm_usage() -> m.VlmUsage:
+    return m.VlmUsage(
+        calls=2,
+        cached=1,
+        input_tokens=1200,
+        output_tokens=80,
+        latency_s=3.5,
+        cost_usd=0.002,
+        backend="gemini",
+        model="gemini-robotics-er-1.5",
+    )
+
+
 def step_record() -> m.StepRecord:
     return m.StepRecord(
         step=0,
@@ -114,6 +127,8 @@ def step_record() -> m.StepRecord:
         service_s={"grasp": 0.4},
         step_s=3.0,
         disturbed_ids=[4],
+        vlm=vlm_usage(),
+        fallback="random",
     )
 
 
@@ -208,7 +223,28 @@ def all_messages() -> list[object]:
             boundaries=[boundary()],
             occlusion_m3={1: 2e-5},
         ),
+        m.SelectRequest(
+            episode_id="e",
+            step=1,
+            target_id=2,
+            target_description="the mug",
+            target_visible=True,
+            candidates=[
+                m.Candidate(object_id=1, name="box", best_score=0.3, n_grasps=2, pixel_count=9)
+            ],
+            visible_ids=[1, 2],
+            blocked_by=[],
+            seed=0,
+            labelled_png=b"\x89PNG\r\n",
+        ),
         m.SelectReply(object_id=1, policy="random", rationale="uniform"),
+        m.SelectReply(
+            object_id=1,
+            policy="vlm_grasps",
+            rationale="VLM failed; fallback random: uniform",
+            vlm=vlm_usage(),
+            fallback="random",
+        ),
         m.SelectReply(
             object_id=1,
             policy="dg_select",

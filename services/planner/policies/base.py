@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from protocol import keys as K
 from protocol import messages as m
@@ -19,12 +19,16 @@ class Choice:
         rationale: why, for logs and step pictures.
         graph: the dependency graph the choice was made on (graph-based policies).
         path: the path from the target to the choice that decided it.
+        vlm: the vision-language model calls behind the choice (VLM policies).
+        fallback: the fallback policy that chose after the VLM failed ("" if none).
     """
 
     object_id: int
     rationale: str
     graph: tuple[m.GraphEdge, ...] = ()
     path: tuple[int, ...] = ()
+    vlm: m.VlmUsage = field(default_factory=m.VlmUsage)
+    fallback: str = ""
 
 
 class PolicyService(Service):
@@ -75,4 +79,6 @@ class PolicyService(Service):
             rationale=choice.rationale,
             graph=list(choice.graph),
             path=list(choice.path),
+            vlm=choice.vlm,
+            fallback=choice.fallback,
         )

@@ -2,8 +2,8 @@
 
 Relations come from perception's mask boundaries ("behind", "below") and the grasp
 service's blocked grasps ("blocked_by"); `services.planner.graph` builds the paper's graph
-from them and chooses. `decide` is the pure core; VLM-FIXES-DG reuses `build_graph` and
-`select` with its own relations.
+from them and chooses. `decide` is the pure core; VLM-FIXES-DG reuses `relations_graph` and
+`choice_on` with its own relations.
 
 Time one decision with `time_decision(request)` (median wall time [s]); a dense 20-object
 request is built in `tests/planner/test_dg_select.py`.
@@ -32,7 +32,7 @@ from services.planner.graph.dependency import (
     select,
 )
 from services.planner.graph.paths import PathBudget, normalized_successors
-from services.planner.graph.relations import RelationConfig, extract_relations
+from services.planner.graph.relations import Relation, RelationConfig, extract_relations
 from services.planner.policies.base import Choice, PolicyService
 
 
@@ -45,18 +45,27 @@ class DgSelectConfig:
     budget: PathBudget = field(default_factory=PathBudget)
 
 
-def request_graph(request: m.SelectRequest, config: DgSelectConfig | None = None) -> nx.DiGraph:
-    """The dependency graph of a selection request (visible objects, candidates, target)."""
+def relations_graph(
+    relations: list[Relation], request: m.SelectRequest, config: DgSelectConfig | None = None
+) -> nx.DiGraph:
+    """The dependency graph of `relations` over a request's visible objects, candidates and
+    target (VLM-FIXES-DG passes the VLM's relations)."""
     cfg = config or DgSelectConfig()
     objects = {*request.visible_ids, *(c.object_id for c in request.candidates)}
     return build_graph(
-        extract_relations(request, cfg.relations),
+        relations,
         objects,
         request.target_id,
         request.target_visible,
         request.occlusion_m3,
         cfg.graph,
     )
+
+
+def request_graph(request: m.SelectRequest, config: DgSelectConfig | None = None) -> nx.DiGraph:
+    """The dependency graph of a selection request (visible objects, candidates, target)."""
+    cfg = config or DgSelectConfig()
+    return relations_graph(extract_relations(request, cfg.relations), request, cfg)
 
 
 def _decide_on(graph: nx.DiGraph, request: m.SelectRequest, config: DgSelectConfig) -> Decision:
@@ -72,6 +81,21 @@ def decide(request: m.SelectRequest, config: DgSelectConfig | None = None) -> De
     """
     cfg = config or DgSelectConfig()
     return _decide_on(request_graph(request, cfg), request, cfg)
+
+
+def choice_on(
+    graph: nx.DiGraph, request: m.SelectRequest, config: DgSelectConfig | None = None
+) -> Choice:
+    """DG-SELECT's choice on `graph` with the evidence the reply carries."""
+    cfg = config or DgSelectConfig()
+    decision = _decide_on(graph, request, cfg)
+    scored = scoring_graph(graph, {c.object_id: c.best_score for c in request.candidates})
+    return Choice(
+        object_id=decision.object_id,
+        rationale=describe(decision),
+        graph=tuple(graph_edges(scored)),  # the edges the choice was made on
+        path=decision.path,
+    )
 
 
 def graph_edges(graph: nx.DiGraph) -> list[m.GraphEdge]:
@@ -111,15 +135,7 @@ class DgSelectPolicy(PolicyService):
         self.config = config or DgSelectConfig()
 
     def choose(self, request: m.SelectRequest) -> Choice:
-        graph = request_graph(request, self.config)
-        decision = _decide_on(graph, request, self.config)
-        scored = scoring_graph(graph, {c.object_id: c.best_score for c in request.candidates})
-        return Choice(
-            object_id=decision.object_id,
-            rationale=describe(decision),
-            graph=tuple(graph_edges(scored)),  # the edges the choice was made on
-            path=decision.path,
-        )
+        return choice_on(request_graph(request, self.config), request, self.config)
 
 
 def build(args: argparse.Namespace) -> DgSelectPolicy:
