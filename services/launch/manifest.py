@@ -111,7 +111,8 @@ class Manifest:
 
 DEFAULT_MANIFEST = Manifest(
     name="one_machine",
-    description="every service on one machine; RANDOM, DG-SELECT and the ORACLE reference bound",
+    description="every service on one machine; RANDOM, DG-SELECT, the VLM policies and the "
+    "ORACLE reference bound",
     services=(
         ServiceSpec("sim", "services.sim"),
         ServiceSpec("perception", "services.perception"),
@@ -121,6 +122,10 @@ DEFAULT_MANIFEST = Manifest(
         ServiceSpec("policy/dg_select", "services.planner.policies.dg_select"),
         ServiceSpec("policy/oracle", "services.planner.policies.oracle"),
         ServiceSpec("vlm_gateway", "services.vlm_gateway"),
+        # The VLM policies ask the gateway; without a backend they report "not ready".
+        ServiceSpec("policy/vlm_select", "services.planner.policies.vlm_select"),
+        ServiceSpec("policy/vlm_grasps", "services.planner.policies.vlm_grasps"),
+        ServiceSpec("policy/vlm_fixes_dg", "services.planner.policies.vlm_fixes_dg"),
         ServiceSpec("planner", "services.planner"),
     ),
 )
