@@ -2,7 +2,8 @@
 
 Each speaks its provider's real REST API closely enough for the real client library
 (google-genai, openai) to talk to it: the gateway under test runs unchanged against them.
-A test scripts the replies (`FakeProvider.script`); every request is logged with its arrival
+A test scripts the replies (`FakeProvider.script`), or computes the text of unscripted ones
+from the request body (`FakeProvider.answer_for`); every request is logged with its arrival
 time (`FakeProvider.calls`).
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -36,10 +38,16 @@ class Call:
 
 
 class FakeProvider:
-    """An HTTP server in a thread; `answer` is the text of every unscripted reply."""
+    """An HTTP server in a thread; `answer` is the text of every unscripted reply, unless
+    `answer_for` is set: then that function of the request's JSON body gives the text."""
 
-    def __init__(self, answer: str = '{"object_id": 3}') -> None:
+    def __init__(
+        self,
+        answer: str = '{"object_id": 3}',
+        answer_for: Callable[[dict[str, Any]], str] | None = None,
+    ) -> None:
         self.answer = answer
+        self.answer_for = answer_for
         self.script: list[Scripted] = []
         self.calls: list[Call] = []
         self.delay_s = 0.0  # delay of unscripted replies [s]
@@ -49,13 +57,14 @@ class FakeProvider:
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:
                 raw = self.rfile.read(int(self.headers.get("Content-Length", 0)))
+                body = json.loads(raw or b"{}")
                 with fake._lock:
-                    fake.calls.append(Call(self.path, json.loads(raw or b"{}"), time.monotonic()))
+                    fake.calls.append(Call(self.path, body, time.monotonic()))
                     reply = fake.script.pop(0) if fake.script else None
                 if not fake.accepts(self.path):
                     reply = Scripted(404, {"error": {"code": 404, "message": self.path}})
                 elif reply is None:
-                    reply = Scripted(200, fake.ok_body(self.path), delay_s=fake.delay_s)
+                    reply = Scripted(200, fake.ok_body(self.path, body), delay_s=fake.delay_s)
                 time.sleep(reply.delay_s)
                 data = json.dumps(reply.body).encode()
                 try:
@@ -81,9 +90,15 @@ class FakeProvider:
         """Whether `path` is the endpoint this fake serves."""
         raise NotImplementedError
 
-    def ok_body(self, path: str) -> Any:
-        """The body of a successful reply."""
+    def ok_body(self, path: str, body: dict[str, Any] | None = None) -> Any:
+        """The body of a successful reply to a request with JSON `body`."""
         raise NotImplementedError
+
+    def text_for(self, body: dict[str, Any] | None) -> str:
+        """The answer text of an unscripted reply: `answer_for(body)`, else `answer`."""
+        if self.answer_for is not None and body is not None:
+            return self.answer_for(body)
+        return self.answer
 
     def close(self) -> None:
         self.server.shutdown()
@@ -100,8 +115,8 @@ class FakeGemini(FakeProvider):
     def accepts(self, path: str) -> bool:
         return path.startswith("/v1beta/models/") and path.endswith(":generateContent")
 
-    def ok_body(self, path: str) -> Any:
-        return gemini_ok(self.answer)
+    def ok_body(self, path: str, body: dict[str, Any] | None = None) -> Any:
+        return gemini_ok(self.text_for(body))
 
 
 def gemini_ok(text: str, prompt_tokens: int = 300, answer_tokens: int = 12) -> dict[str, Any]:
@@ -145,8 +160,8 @@ class FakeOpenAI(FakeProvider):
     def accepts(self, path: str) -> bool:
         return path == "/v1/chat/completions"
 
-    def ok_body(self, path: str) -> Any:
-        return openai_ok(self.answer)
+    def ok_body(self, path: str, body: dict[str, Any] | None = None) -> Any:
+        return openai_ok(self.text_for(body))
 
 
 def openai_ok(text: str, prompt_tokens: int = 200, answer_tokens: int = 9) -> dict[str, Any]:
