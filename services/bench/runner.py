@@ -27,7 +27,7 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import ConfigError, TorcError
 from services.bench.cells import CellPool, EpisodeJob, bench_manifest
-from services.bench.fingerprint import code_fingerprint
+from services.bench.fingerprint import code_fingerprint, file_hash
 from services.bench.records import (
     EpisodeRecord,
     StepTimes,
@@ -82,6 +82,8 @@ class BenchPlan:
         depth_noise: the simulated camera's depth model ("none" or "kinect").
         allow_code_change: resume a folder whose episodes other code made (the header
             then lists every code fingerprint that contributed).
+        vlm_backend: the gateway's backend ("none" when not given).
+        vlm_model: the gateway's model ("" for the backend's default).
     """
 
     policies: tuple[str, ...]
@@ -95,6 +97,8 @@ class BenchPlan:
     perturb_deg: float = BENCH_YAW_DEG
     depth_noise: str = "none"
     allow_code_change: bool = False
+    vlm_backend: str = "none"
+    vlm_model: str = ""
 
     @property
     def sim_flags(self) -> tuple[str, ...]:
@@ -213,41 +217,52 @@ def _run_header(plan: BenchPlan) -> dict[str, object]:
     return {
         "seed": plan.seed, "max_picks": plan.max_picks, "perturb_mm": plan.perturb_mm,
         "perturb_deg": plan.perturb_deg, "depth_noise": plan.depth_noise,
+        "vlm_backend": plan.vlm_backend, "vlm_model": plan.vlm_model,
     }  # fmt: skip
 
 
-def _check_resume(plan: BenchPlan, code: str) -> None:
-    """Refuse to mix runs with other settings, or (unless allowed) other code, in one folder.
+def _check_resume(plan: BenchPlan, code: str, scenes: dict[str, str]) -> None:
+    """Refuse to mix runs with other settings, scene files or (unless allowed) other code in
+    one folder.
 
-    `bench.json` holds the settings and the list of code fingerprints
-    (`services.bench.fingerprint`) whose episodes are in the folder.
+    `bench.json` holds the settings, the list of code fingerprints
+    (`services.bench.fingerprint`) whose episodes are in the folder, and the content hash
+    of every scene file run so far (`scenes`: name -> hash; more scenes may join later).
     """
     path = plan.out_dir / "bench.json"
     header = _run_header(plan)
-    codes = [code]
+    codes, known = [code], dict(scenes)
     if path.exists():
         old = json.loads(path.read_text())
-        old_codes = old.pop("code", [])
+        old_codes, old_scenes = old.pop("code", None), old.pop("scenes", {})
         if old != header:
             raise ConfigError(
                 f"{plan.out_dir} holds a run with {old}; this one has {header}: "
                 "use another --out or the same settings"
             )
-        if old_codes and code not in old_codes and not plan.allow_code_change:
+        changed = sorted(n for n, h in scenes.items() if old_scenes.get(n, h) != h)
+        if changed:
+            raise ConfigError(
+                f"{plan.out_dir} holds episodes of other versions of scene files {changed}: "
+                "use another --out"
+            )
+        if code not in (old_codes or []) and not plan.allow_code_change:
             raise ConfigError(
                 f"{plan.out_dir} holds episodes of other code (fingerprint "
-                f"{', '.join(old_codes)}; this code is {code}): use another --out, or "
-                "--allow-code-change to pool them (each record names its git commit)"
+                f"{', '.join(old_codes or ['not recorded'])}; this code is {code}): use "
+                "another --out, or --allow-code-change to pool them (each record names "
+                "its git commit)"
             )
-        codes = old_codes + [c for c in codes if c not in old_codes]
-    path.write_text(json.dumps({**header, "code": codes}) + "\n")
+        codes = (old_codes or []) + [c for c in codes if c not in (old_codes or [])]
+        known = {**old_scenes, **scenes}
+    path.write_text(json.dumps({**header, "code": codes, "scenes": known}) + "\n")
 
 
 def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=print) -> Path:
     """Run what `plan` asks (skipping finished episodes) and write the report; its path."""
     plan.out_dir.mkdir(parents=True, exist_ok=True)
     code = code_fingerprint()
-    _check_resume(plan, code)
+    _check_resume(plan, code, {p.stem: file_hash(p) for p in plan.scene_paths})
     if drop_torn_tail(plan.jsonl):
         log(f"[bench] cut a torn last line from {plan.jsonl} (an interrupted write)")
     scenes = [load_scene(p) for p in plan.scene_paths]
@@ -384,6 +399,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             cells=args.cells, seed=args.seed, max_picks=args.max_picks,
             perturb_mm=args.perturb_mm, perturb_deg=args.perturb_deg,
             depth_noise=args.depth_noise, allow_code_change=args.allow_code_change,
+            vlm_backend=args.vlm_backend or "none", vlm_model=args.vlm_model or "",
         )  # fmt: skip
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

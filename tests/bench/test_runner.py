@@ -13,9 +13,15 @@ from pathlib import Path
 import pytest
 
 from protocol.errors import ConfigError
-from services.bench.fingerprint import code_fingerprint
+from services.bench.fingerprint import code_fingerprint, file_hash
 from services.bench.records import load_records
-from services.bench.runner import BenchPlan, _check_resume, episode_seed, find_scenes
+from services.bench.runner import (
+    BenchPlan,
+    _check_resume,
+    _run_header,
+    episode_seed,
+    find_scenes,
+)
 from services.launch.cli import main
 from services.sim.generator import GENERATOR_VERSION
 from services.sim.service import SCENE_DIR
@@ -52,23 +58,46 @@ def test_unknown_policy_and_bad_counts_exit_2(capsys):
 def test_resume_refuses_another_seed_or_perturbation(tmp_path: Path):
     """A results folder keeps one run's seed, pick budget and initial-state variation."""
     plan = BenchPlan(("random",), 1, (), tmp_path, 1, seed=0, max_picks=10)
-    _check_resume(plan, "aaaa")
-    _check_resume(plan, "aaaa")  # same settings: fine
+    _check_resume(plan, "aaaa", {})
+    _check_resume(plan, "aaaa", {})  # same settings: fine
     with pytest.raises(ConfigError, match="another --out"):
-        _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1, seed=5, max_picks=10), "aaaa")
+        _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1, seed=5, max_picks=10), "aaaa", {})
     with pytest.raises(ConfigError, match="another --out"):
-        _check_resume(dataclasses.replace(plan, perturb_mm=0.0), "aaaa")
+        _check_resume(dataclasses.replace(plan, perturb_mm=0.0), "aaaa", {})
 
 
 def test_resume_refuses_other_code_unless_allowed(tmp_path: Path):
     """Episodes of other code are not pooled silently; when allowed, both are listed."""
     plan = BenchPlan(("random",), 1, (), tmp_path, 1)
-    _check_resume(plan, "aaaa")
+    _check_resume(plan, "aaaa", {})
     with pytest.raises(ConfigError, match="--allow-code-change"):
-        _check_resume(plan, "bbbb")
-    _check_resume(dataclasses.replace(plan, allow_code_change=True), "bbbb")
+        _check_resume(plan, "bbbb", {})
+    _check_resume(dataclasses.replace(plan, allow_code_change=True), "bbbb", {})
     assert json.loads((tmp_path / "bench.json").read_text())["code"] == ["aaaa", "bbbb"]
-    _check_resume(plan, "bbbb")  # bbbb's episodes are in the folder now
+    _check_resume(plan, "bbbb", {})  # bbbb's episodes are in the folder now
+
+
+def test_resume_refuses_a_changed_scene_file_or_another_model(tmp_path: Path):
+    """A scene file run before must keep its content; new scenes may join; the VLM backend
+    and model are settings like the seed."""
+    plan = BenchPlan(("random",), 1, (), tmp_path, 1)
+    _check_resume(plan, "aaaa", {"clutter_0000": "11"})
+    _check_resume(plan, "aaaa", {"clutter_0000": "11", "clutter_0001": "22"})
+    assert json.loads((tmp_path / "bench.json").read_text())["scenes"] == {
+        "clutter_0000": "11", "clutter_0001": "22",
+    }  # fmt: skip
+    with pytest.raises(ConfigError, match="clutter_0001"):
+        _check_resume(plan, "aaaa", {"clutter_0001": "33"})
+    with pytest.raises(ConfigError, match="another --out"):
+        _check_resume(dataclasses.replace(plan, vlm_model="other"), "aaaa", {})
+
+
+def test_a_folder_without_code_fingerprints_is_not_resumed_by_any_code(tmp_path: Path):
+    (tmp_path / "bench.json").write_text(
+        json.dumps({**_run_header(BenchPlan(("random",), 1, (), tmp_path, 1))}) + "\n"
+    )
+    with pytest.raises(ConfigError, match="not recorded"):
+        _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1), "aaaa", {})
 
 
 def bench(scenes: Path, out: Path, trials: int) -> subprocess.CompletedProcess:
@@ -109,7 +138,9 @@ def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
     header = json.loads((out / "bench.json").read_text())
     assert header == {
         "seed": 0, "max_picks": 6, "perturb_mm": 3.0, "perturb_deg": 3.0,
-        "depth_noise": "none", "code": [code_fingerprint()],
+        "depth_noise": "none", "vlm_backend": "none", "vlm_model": "",
+        "code": [code_fingerprint()],
+        "scenes": {p.stem: file_hash(p) for p in sorted(scenes.glob("*.json"))},
     }  # fmt: skip
     # Trials start from different perturbed states; the policies of one trial from the same.
     states = {(r.scene, r.trial, r.policy): r.initial_state for r in records}
