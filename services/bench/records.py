@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import string
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any
 from protocol import messages as m
 from protocol.errors import ConfigError
 
+HEX_DIGITS = frozenset("0123456789abcdef")
 SCHEMA = "torc.bench.episode/2"
 SCHEMA_V1 = "torc.bench.episode/1"  # before disturbances and initial_state were recorded
 SCHEMAS = (SCHEMA_V1, SCHEMA)
@@ -175,17 +175,17 @@ class EpisodeRecord:
         if schema == SCHEMA:
             added = dict.fromkeys(added, REQUIRED)
         return cls(
-            scene=_read(raw, "scene", str),
-            policy=_read(raw, "policy", str),
-            trial=_read(raw, "trial", int),
-            seed=_read(raw, "seed", int),
-            success=_read(raw, "success", bool),
-            reason=_read(raw, "reason", str),
-            detail=_read(raw, "detail", str),
-            picks=_read(raw, "picks", int),
-            drops=_read(raw, "drops", int),
-            oracle_picks=_read(raw, "oracle_picks", lambda v: None if v is None else int(v)),
-            episode_s=_read(raw, "episode_s", float),
+            scene=_read(raw, "scene", _text),
+            policy=_read(raw, "policy", _text),
+            trial=_read(raw, "trial", _count),
+            seed=_read(raw, "seed", _count),
+            success=_read(raw, "success", _flag),
+            reason=_read(raw, "reason", _text),
+            detail=_read(raw, "detail", _text),
+            picks=_read(raw, "picks", _count),
+            drops=_read(raw, "drops", _count),
+            oracle_picks=_read(raw, "oracle_picks", lambda v: None if v is None else _count(v)),
+            episode_s=_read(raw, "episode_s", _seconds),
             steps=_read(
                 raw,
                 "steps",
@@ -279,14 +279,14 @@ def _step(raw: Any, where: str, disturbed_default: Any) -> StepTimes:
     if not isinstance(raw, dict):
         raise ConfigError(f"episode record field {where[:-1]!r} is not an object", field=where[:-1])
     return StepTimes(
-        step=_read(raw, "step", int, where=where),
-        policy=_read(raw, "policy", str, where=where),
-        object_id=_read(raw, "object_id", int, where=where),
-        outcome=_read(raw, "outcome", str, where=where),
+        step=_read(raw, "step", _count, where=where),
+        policy=_read(raw, "policy", _text, where=where),
+        object_id=_read(raw, "object_id", _count, where=where),
+        outcome=_read(raw, "outcome", _text, where=where),
         service_s=_read(
-            raw, "service_s", lambda v: {str(k): float(x) for k, x in v.items()}, where=where
+            raw, "service_s", lambda v: {_text(k): _seconds(x) for k, x in v.items()}, where=where
         ),
-        step_s=_read(raw, "step_s", float, where=where),
+        step_s=_read(raw, "step_s", _seconds, where=where),
         disturbed_ids=_read(raw, "disturbed_ids", _object_ids, disturbed_default, where=where),
         vlm_calls=_read(raw, "vlm_calls", _count, 0, where=where),
         vlm_input_tokens=_read(raw, "vlm_input_tokens", _count, 0, where=where),
@@ -295,6 +295,20 @@ def _step(raw: Any, where: str, disturbed_default: Any) -> StepTimes:
         vlm_cost_usd=_read(raw, "vlm_cost_usd", _seconds, 0.0, where=where),
         fallback=_read(raw, "fallback", str, "", where=where),
     )
+
+
+def _flag(value: Any) -> bool:
+    """A JSON boolean (not a string or a number)."""
+    if not isinstance(value, bool):
+        raise TypeError(f"need true or false, got {value!r}")
+    return value
+
+
+def _text(value: Any) -> str:
+    """A JSON string."""
+    if not isinstance(value, str):
+        raise TypeError(f"need a string, got {value!r}")
+    return value
 
 
 def _count(value: Any) -> int:
@@ -314,9 +328,11 @@ def _seconds(value: Any) -> float:
 
 
 def _hex(value: Any) -> str:
-    """A hex digest, or "" for "not recorded"."""
-    if not isinstance(value, str) or not set(value) <= set(string.hexdigits):
-        raise ValueError(f"need a hex string, got {value!r}")
+    """A 16-digit lowercase hex digest, or "" for "not recorded"."""
+    if value == "":
+        return value
+    if not isinstance(value, str) or len(value) != 16 or not set(value) <= HEX_DIGITS:
+        raise ValueError(f"need 16 lowercase hex digits or '', got {value!r}")
     return value
 
 

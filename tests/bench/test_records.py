@@ -28,7 +28,7 @@ def record(scene: str = "s1", policy: str = "random", trial: int = 0) -> Episode
     return EpisodeRecord(
         scene=scene, policy=policy, trial=trial, seed=7, success=True, reason="target_picked",
         detail="", picks=2, drops=0, oracle_picks=2, episode_s=4.0, steps=(step, moved),
-        versions={"torc": "0.1.0"}, cell="bench-0", disturbances=2, initial_state="9f3a0c",
+        versions={"torc": "0.1.0"}, cell="bench-0", disturbances=2, initial_state="9f3a0c0123456789",
     )  # fmt: skip
 
 
@@ -101,8 +101,16 @@ def test_old_v1_lines_load_with_defaults() -> None:
         ({"initial_state": None}, "initial_state"),
         ({"initial_state": "not-hex"}, "initial_state"),
         ({"initial_state": 12}, "initial_state"),
+        ({"initial_state": "9F3A0C0123456789"}, "initial_state"),  # not lowercase
+        ({"initial_state": "9f3a"}, "initial_state"),  # not 16 digits
         ({"picks": "many"}, "picks"),
+        ({"picks": 2.9}, "picks"),  # would have become 2
+        ({"trial": True}, "trial"),
+        ({"success": "false"}, "success"),  # bool("false") is True
+        ({"success": 1}, "success"),
+        ({"episode_s": float("nan")}, "episode_s"),
         ({"scene": None}, "scene"),
+        ({"scene": 7}, "scene"),
     ],
 )
 def test_bad_v2_fields_are_named(changes: dict, field: str) -> None:
