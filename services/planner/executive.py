@@ -8,6 +8,7 @@ The active policy can change while an episode runs; the change takes effect next
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 import time
 from collections.abc import Callable
@@ -182,7 +183,9 @@ class Executive:
         policy = self.policy
         excluded: set[int] = set()
         failures: list[str] = []
-        image = labelled_png(obs.rgb, scene.labels) if policy in self.config.image_policies else b""
+        # The labelled image is drawn once, and only when a policy that reads it is asked.
+        wants_image = policy in self.config.image_policies
+        image = functools.cache(lambda: labelled_png(obs.rgb, scene.labels) if wants_image else b"")
         vlm, fallback = m.VlmUsage(), ""
         for _ in range(self.config.max_choices_per_step):
             reply = self._choose(st, scene, plan, excluded, policy, times, image)
@@ -235,7 +238,9 @@ class Executive:
         record = with_times(record, times, time.perf_counter() - t0)
         return record, snapshot
 
-    def _choose(self, st, scene, plan, excluded, policy, times, image=b"") -> m.SelectReply:
+    def _choose(
+        self, st, scene, plan, excluded, policy, times, image: Callable[[], bytes] = bytes
+    ) -> m.SelectReply:
         info = st.info
         target = plan.for_object(info.target_id)
         if target is not None and target.grasps and info.target_id not in excluded:
@@ -245,7 +250,7 @@ class Executive:
         candidates = candidates_of(info, scene, plan, excluded | st.removed)
         if not candidates:
             raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
-        request = select_request(st, scene, plan, candidates, image)
+        request = select_request(st, scene, plan, candidates, image())
         try:
             reply = self._call(
                 times,

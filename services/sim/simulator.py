@@ -12,14 +12,13 @@ each segment's own spline (the clamped cubic through its samples), with the spli
 derivative as velocity feed-forward.
 
 A later segment is not blended onto the arm when contact has pushed the arm off the plan:
-execution stops before it with the offset in the outcome's reason. The largest offset
-between the measured joints and a later segment's first sample, over 3 demo episodes
-(`benchmarks.demo_episodes --seeds 3`, 18 picks), was 0.5 mrad at the extraction (after
-closing on the object) and 2.2 mrad at the retreat (after the release); with the earlier
-piecewise-linear execution it was 4.7 mrad (17 picks). `START_TOLERANCE_RAD` is twice that.
-The servo target is continuous across segments either way (each starts where the previous
-one's target ended); the offset is a tracking error the joint impedance absorbs, as on the
-real arm.
+execution stops before it with the offset in the outcome's reason. The outcome reports the
+largest offset between the measured joints and a segment's first sample
+(`ExecutionOutcome.start_offset_max_rad`); `benchmarks/segment_offsets.py` prints it over
+demo episodes, `results/segment_offsets.txt` holds its output, and `START_TOLERANCE_RAD`
+leaves a margin above it. The servo target is continuous across segments either way (each
+starts where the previous one's target ended); the offset is a tracking error the joint
+impedance absorbs, as on the real arm.
 """
 
 from __future__ import annotations
@@ -55,8 +54,8 @@ GRIPPER_STILL_M_S = 2e-3  # finger speed below which the gripper is done [m/s]
 TRACKING_LIMIT_RAD = 0.15  # abort: the arm cannot follow the commanded trajectory
 BIN_STACK_HEIGHT_M = 0.40  # objects over the bin floor up to this height are in the bin [m]
 ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table, bin or itself [N]
-# A segment's first sample must be this close to the measured joints [rad]: twice the
-# largest offset contact left at a segment start in demo episodes (module docstring).
+# A segment's first sample must be this close to the measured joints [rad]; above the
+# offsets contact leaves at segment starts in demo episodes (module docstring).
 START_TOLERANCE_RAD = 0.01
 
 
@@ -109,6 +108,9 @@ class ExecutionOutcome:
         tracking_error_max_rad: largest |commanded - measured| joint error during motion.
         segments_done: how many segments ran to completion.
         reason: why execution stopped early, or "" when everything ran.
+        object_poses: T_world_object (4, 4) of every object at the end.
+        start_offset_max_rad: largest |measured - first sample| joint offset at the start
+            of a segment that was reached [rad].
     """
 
     held_object_id: int | None
@@ -120,6 +122,7 @@ class ExecutionOutcome:
     segments_done: int
     reason: str = ""
     object_poses: dict[int, np.ndarray] = field(default_factory=dict)
+    start_offset_max_rad: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -337,9 +340,10 @@ class Simulator:
             )
             q_start = seg.q_rad[-1]
         dt = self.model.opt.timestep
-        err_max, reason, done, grasped = 0.0, "", 0, None
+        err_max, reason, done, grasped, offset_max = 0.0, "", 0, None, 0.0
         for k, (seg, spline) in enumerate(zip(segments, splines, strict=True)):
             gap = float(np.max(np.abs(seg.q_rad[0] - self.arm_q())))
+            offset_max = max(offset_max, gap)
             if gap > START_TOLERANCE_RAD:  # only k > 0: segment 0 was checked above
                 reason = (
                     f"segment {k}: the arm is {gap:.4f} rad off the segment's start (contact "
@@ -369,6 +373,7 @@ class Simulator:
             segments_done=done,
             reason=reason,
             object_poses=self.object_poses(),
+            start_offset_max_rad=offset_max,
         )
 
     def _track(self, spline: CubicSpline, dt: float) -> tuple[str, float]:
