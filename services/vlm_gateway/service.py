@@ -13,7 +13,13 @@ import math
 import time
 
 from protocol import keys as K
-from protocol.errors import InvalidRequest, RequestTimeout, TorcError, VlmNotConfigured
+from protocol.errors import (
+    InvalidRequest,
+    RequestTimeout,
+    TorcError,
+    VlmBadAnswer,
+    VlmNotConfigured,
+)
 from protocol.messages.vlm import VlmReply, VlmRequest
 from services.common.service import Endpoint, Service
 from services.vlm_gateway.accounting import Accounts, cost_usd
@@ -127,7 +133,14 @@ class VlmGatewayService(Service):
                 output_tokens=entry.output_tokens, cost_usd=cost,
                 provider_s=entry.provider_latency_s,
             )  # fmt: skip
-        answer_json = checked_json(entry.text, schema)
+        try:
+            answer_json = checked_json(entry.text, schema)
+        except VlmBadAnswer as exc:  # billed all the same: the asker's accounts need it
+            exc.evidence.update(
+                input_tokens=0 if shared else entry.input_tokens,
+                output_tokens=0 if shared else entry.output_tokens, cost_usd=cost,
+            )  # fmt: skip
+            raise
         if not shared:
             self.cache.put(entry)  # only answers that passed the schema are recorded
         if time.monotonic() > deadline:

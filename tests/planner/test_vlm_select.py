@@ -87,6 +87,16 @@ def test_off_schema_answer_then_good_one():
     assert reply.object_id == 1 and reply.vlm.calls == 2
 
 
+def test_a_rejected_answer_still_counts_its_tokens_and_cost():
+    """The gateway's VlmBadAnswer carries what the provider billed; the step counts it."""
+    billed = VlmBadAnswer("breaks the schema", input_tokens=900, output_tokens=30, cost_usd=0.002)
+    p, _ = policy(["{oops", billed, answer(1)])
+    usage = p.select(select_request()).vlm
+    assert usage.calls == 3
+    assert usage.input_tokens >= 900 and usage.output_tokens >= 30
+    assert usage.cost_usd >= 0.002
+
+
 def test_fallback_policy_chooses_and_is_recorded():
     """With --fallback random, an unusable VLM leaves the choice to RANDOM and says so."""
     p, _ = policy(["no"] * 3, VlmPolicyConfig(max_retries=1, fallback="random"))

@@ -119,6 +119,8 @@ def test_off_schema_answer_names_the_violation(fake_gemini, tmp_path):
     assert len(gw.cache) == 0
     detail = gw.health(HealthRequest()).detail  # the provider billed the call all the same
     assert (detail["provider_calls"], detail["errors"], detail["output_tokens"]) == ("1", "1", "12")
+    # ... and the error tells the asker what it cost, for its own accounts.
+    assert err.value.evidence["output_tokens"] == 12 and err.value.evidence["input_tokens"] > 0
 
 
 def test_daily_quota_fails_fast(fake_gemini, tmp_path):

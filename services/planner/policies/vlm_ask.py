@@ -112,10 +112,19 @@ class Tally:
     def __init__(self) -> None:
         self.usage = m.VlmUsage()
 
-    def add_call(self, reply: m.VlmReply | None) -> None:
-        """Count one gateway request; `reply` None when it brought no answer."""
+    def add_call(self, reply: m.VlmReply | None, evidence: dict | None = None) -> None:
+        """Count one gateway request; `reply` None when it brought no answer, with the
+        tokens and cost the gateway reports in a failed answer's `evidence`."""
         if reply is None:
-            self.usage = self.usage.plus(m.VlmUsage(calls=1))
+            e = evidence or {}
+            self.usage = self.usage.plus(
+                m.VlmUsage(
+                    calls=1,
+                    input_tokens=int(e.get("input_tokens", 0)),
+                    output_tokens=int(e.get("output_tokens", 0)),
+                    cost_usd=float(e.get("cost_usd", 0.0)),
+                )
+            )
             return
         self.usage = self.usage.plus(
             m.VlmUsage(
@@ -241,9 +250,12 @@ class Consultation:
         )
         try:
             reply = self.gateway.generate(request)
-        except (DecodeError, VlmBadAnswer):
-            self.tally.add_call(None)
+        except VlmBadAnswer as exc:
+            self.tally.add_call(None, exc.evidence)  # the provider billed it
             raise  # an answer that failed validation: `ask` retries it
+        except DecodeError:
+            self.tally.add_call(None)
+            raise
         except TorcError as exc:
             self.tally.add_call(None)
             raise VlmFailed(f"VLM gateway failed: {exc}", exc) from exc
