@@ -14,6 +14,7 @@ A manifest file is TOML::
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import tomllib
 from dataclasses import dataclass
@@ -107,6 +108,27 @@ class Manifest:
             f"manifest {self.name!r} has no service {name!r}",
             valid=[s.name for s in self.services],
         )
+
+    def with_args(self, service: str, args: tuple[str, ...], why: str = "") -> Manifest:
+        """This manifest with `args` appended to `service`'s arguments (later ones win).
+
+        Raises:
+            ConfigError: `args` is not empty and the manifest starts no `service`; `why`
+                ends the message (what the user can do instead).
+        """
+        if not args:
+            return self
+        if not any(s.name == service for s in self.services):
+            raise ConfigError(
+                f"manifest {self.name!r} starts no {service!r} service, so {' '.join(args)} "
+                f"cannot reach it{'; ' + why if why else ''}",
+                services=[s.name for s in self.services],
+            )
+        services = tuple(
+            dataclasses.replace(s, args=(*s.args, *args)) if s.name == service else s
+            for s in self.services
+        )
+        return dataclasses.replace(self, services=services)
 
 
 DEFAULT_MANIFEST = Manifest(

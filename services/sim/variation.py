@@ -8,7 +8,6 @@ process of their manifest with `with_sim_flags`.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 
 from protocol import keys as K
@@ -78,16 +77,4 @@ def with_sim_flags(manifest: Manifest, flags: tuple[str, ...]) -> Manifest:
     Raises:
         ConfigError: `flags` is not empty and the manifest starts no simulator.
     """
-    if not flags:
-        return manifest
-    if not any(s.name == K.SIM for s in manifest.services):
-        raise ConfigError(
-            f"manifest {manifest.name!r} starts no {K.SIM!r} service, so {' '.join(flags)} "
-            "cannot reach the simulator; pass them to the simulator's own command line",
-            services=[s.name for s in manifest.services],
-        )
-    services = tuple(
-        dataclasses.replace(s, args=(*s.args, *flags)) if s.name == K.SIM else s
-        for s in manifest.services
-    )
-    return dataclasses.replace(manifest, services=services)
+    return manifest.with_args(K.SIM, flags, "pass them to the simulator's own command line")

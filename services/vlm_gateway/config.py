@@ -10,7 +10,6 @@ process environment (API keys, base URL, cache folder) into a validated `Gateway
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 from collections.abc import Mapping
@@ -223,16 +222,4 @@ def with_vlm_flags(manifest: Manifest, flags: tuple[str, ...]) -> Manifest:
     Raises:
         ConfigError: `flags` is not empty and the manifest starts no VLM gateway.
     """
-    if not flags:
-        return manifest
-    if not any(s.name == K.VLM for s in manifest.services):
-        raise ConfigError(
-            f"manifest {manifest.name!r} starts no {K.VLM!r} service, so {' '.join(flags)} "
-            "cannot reach it; add the gateway to the manifest",
-            services=[s.name for s in manifest.services],
-        )
-    services = tuple(
-        dataclasses.replace(s, args=(*s.args, *flags)) if s.name == K.VLM else s
-        for s in manifest.services
-    )
-    return dataclasses.replace(manifest, services=services)
+    return manifest.with_args(K.VLM, flags, "add the gateway to the manifest")
