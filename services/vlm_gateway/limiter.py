@@ -10,6 +10,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -87,6 +88,19 @@ class RateLimiter:
             with self._cond:
                 self._in_flight -= 1
                 self._cond.notify_all()
+
+    def hold_until_done(self, call: Future) -> None:
+        """Count an abandoned provider call (its request gave up at the deadline) as in
+        flight until it really ends: the provider still serves it."""
+        with self._cond:
+            self._in_flight += 1
+
+        def release(_done: Future) -> None:
+            with self._cond:
+                self._in_flight -= 1
+                self._cond.notify_all()
+
+        call.add_done_callback(release)
 
     def usage(self) -> tuple[int, int]:
         """(requests, tokens) in the current window."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import random
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import TypeVar
 
@@ -50,12 +50,17 @@ def backoff_s(policy: RetryPolicy, attempt: int, retry_after_s: float | None, rn
     return jittered
 
 
-def _bounded(call: Callable[[float], T], left: float) -> T:
-    """`call(left)`, abandoned with a `Transient` timeout if it runs past `left` [s]."""
+def _bounded(
+    call: Callable[[float], T], left: float, abandoned: Callable[[Future], None] | None
+) -> T:
+    """`call(left)`, abandoned with a `Transient` timeout if it runs past `left` [s];
+    `abandoned` gets the still running call (the rate limiter keeps counting it)."""
     attempt = _ATTEMPTS.submit(call, left)
     try:
         return attempt.result(timeout=left)
     except FutureTimeout:
+        if abandoned is not None:
+            abandoned(attempt)
         raise Transient(f"no answer within {left:.2f} s") from None
 
 
@@ -66,6 +71,7 @@ def with_retries(
     what: str,
     rng: random.Random | None = None,
     sleep: Callable[[float], None] = time.sleep,
+    abandoned: Callable[[Future], None] | None = None,
 ) -> T:
     """`call(timeout_s)` until it returns, retrying `Transient` failures.
 
@@ -76,6 +82,7 @@ def with_retries(
         what: names the call in errors ("gemini gemini-robotics-er-1.5-preview").
         rng: jitter source.
         sleep: how to wait (tests pass a recorder).
+        abandoned: told of an attempt given up at its time limit but still running.
 
     Raises:
         RequestTimeout: the deadline leaves no time for the next attempt or its wait.
@@ -91,7 +98,7 @@ def with_retries(
                 attempts=attempt - 1, failures=failures,
             )  # fmt: skip
         try:
-            return _bounded(call, left)
+            return _bounded(call, left, abandoned)
         except Transient as exc:
             failures.append(str(exc))
             if attempt == policy.max_attempts:

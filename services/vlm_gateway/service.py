@@ -173,6 +173,7 @@ class VlmGatewayService(Service):
             answer = with_retries(
                 lambda timeout_s: backend.generate(prompt, timeout_s), deadline,
                 self.config.retry, f"{backend.name} {prompt.model}",
+                abandoned=self.limiter.hold_until_done,
             )  # fmt: skip
             slot.tokens = answer.input_tokens + answer.output_tokens or estimate
         return Entry(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future
 
 import pytest
 
@@ -61,3 +62,17 @@ def test_concurrency_waits_until_its_deadline():
             pass
         assert time.monotonic() - start >= 0.2
     assert err.value.evidence["limit"] == "concurrency 1"
+
+
+def test_an_abandoned_call_counts_as_in_flight_until_it_ends():
+    """A request that gave up at its deadline leaves its provider call running: with
+    concurrency 1 no other call starts until that call really ends."""
+    limiter = RateLimiter(RateLimits(requests_per_min=100, tokens_per_min=10**6, concurrency=1))
+    still_running: Future = Future()
+    limiter.hold_until_done(still_running)
+    with pytest.raises(RequestTimeout) as err, limiter.slot(1, deadline=time.monotonic() + 0.1):
+        pass
+    assert err.value.evidence["limit"] == "concurrency 1"
+    still_running.set_result(None)
+    with limiter.slot(1, deadline=time.monotonic() + 0.1):
+        pass
