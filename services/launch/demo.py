@@ -53,10 +53,13 @@ def format_step(record: m.StepRecord) -> str:
     """One line per step: choice, outcome, counters and time per service."""
     per = " ".join(f"{k} {v:.1f}s" for k, v in sorted(record.service_s.items()))
     seen = "visible" if record.target_visible else "hidden"
+    vlm = record.vlm
+    asked = f"; VLM {vlm.calls} call(s), {vlm.cached} from the cache" if vlm.calls else ""
+    fallback = f"; chosen by fallback {record.fallback}" if record.fallback else ""
     return (
         f"step {record.step}: {record.policy:>7} -> object {record.object_id} "
         f"({record.object_name}) {record.outcome}; picks {record.picks}, drops {record.drops}, "
-        f"target {seen}; {record.step_s:.1f} s [{per}]"
+        f"target {seen}{asked}{fallback}; {record.step_s:.1f} s [{per}]"
     )
 
 

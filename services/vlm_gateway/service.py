@@ -117,7 +117,7 @@ class VlmGatewayService(Service):
         shared = entry is not None
         if entry is None:
             if isinstance(self.backend, ReplayBackend):
-                raise self.backend.miss(key, model)
+                raise self.backend.miss(key, model, self.cache.stats()["per_model"])
             entry, shared = self._flights.run(
                 key, lambda: self._call(prompt, key, summary, deadline),
                 deadline - REPLY_RESERVE_S - time.monotonic(),

@@ -183,6 +183,11 @@ def test_replay_answers_recorded_and_refuses_the_rest(fake_gemini, tmp_path):
     with pytest.raises(VlmCacheMiss) as err:
         replay.generate(request(user="never asked"))
     assert len(err.value.evidence["key"]) == 64
+    assert "pass the recording's --vlm-model" not in err.value.message  # the model is there
+    with pytest.raises(VlmCacheMiss) as err:
+        replay.generate(request(model="another-model"))
+    assert err.value.evidence["recorded_models"] == ["gemini-robotics-er-1.5-preview"]
+    assert "pass the recording's --vlm-model" in err.value.message
 
 
 def test_no_backend_is_reported_and_refused(tmp_path):

@@ -28,11 +28,19 @@ class ReplayBackend:
         """Never answers: the gateway looked in the cache already."""
         raise self.miss("", prompt.model)
 
-    def miss(self, key: str, model: str) -> VlmCacheMiss:
-        """The error for a request whose answer was never recorded."""
+    def miss(self, key: str, model: str, recorded: dict[str, int] | None = None) -> VlmCacheMiss:
+        """The error for a request whose answer was never recorded; `recorded` (model ->
+        answers in the cache) names the models it does hold when `model` is not one."""
+        recorded = recorded or {}
+        other = (
+            f"; the cache holds answers of {', '.join(sorted(recorded))}, not of {model!r}: "
+            "pass the recording's --vlm-model"
+            if recorded and model not in recorded
+            else ""
+        )
         return VlmCacheMiss(
             f"no recorded answer for this request in {self.cache_path} (replay answers only "
             "what a run with --vlm-backend gemini or openai recorded; import one with "
-            "`torc vlm cache import FILE`)",
-            key=key, model=model, cache=str(self.cache_path),
+            f"`torc vlm cache import FILE`){other}",
+            key=key, model=model, cache=str(self.cache_path), recorded_models=sorted(recorded),
         )  # fmt: skip
