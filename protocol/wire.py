@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import types
 import typing
 from collections.abc import Callable
@@ -25,6 +26,7 @@ ALLOWED_DTYPES = frozenset(
     ["|b1", "|u1", "|i1", "<u2", "<i2", "<u4", "<i4", "<u8", "<i8", "<f2", "<f4", "<f8"]
 )
 MAX_ARRAY_BYTES = 1 << 30
+MAX_ARRAY_NDIM = 32  # NumPy's own limit is 64; no torc array has more than 4 axes
 _FLOAT_MAX = 1.7976931348623157e308
 # NaN fails both bounds and inf fails one, so msgspec rejects both (see `codec._message`).
 FiniteFloat = Annotated[float, msgspec.Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]
@@ -78,8 +80,15 @@ def _array(meta: typing.Mapping[str, Any]) -> Convert:
             or any(w is not None and w != s for w, s in zip(want_shape, shape, strict=False))
         ):
             raise Bad(f"shape {shape} does not match {list(want_shape)}")
-        nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
-        if nbytes != data.nbytes or nbytes > MAX_ARRAY_BYTES:
+        if len(shape) > MAX_ARRAY_NDIM:
+            raise Bad(f"{len(shape)} axes, at most {MAX_ARRAY_NDIM} allowed")
+        if any(s > MAX_ARRAY_BYTES for s in shape):  # even beside a 0-length axis
+            raise Bad(f"shape {shape} has an axis longer than {MAX_ARRAY_BYTES}")
+        # Python ints: a NumPy product wraps around ([2**32, 2**32] would give 0 bytes).
+        nbytes = math.prod(shape) * np.dtype(dtype).itemsize
+        if nbytes > MAX_ARRAY_BYTES:
+            raise Bad(f"shape {shape} {dtype} is {nbytes} bytes, over {MAX_ARRAY_BYTES}")
+        if nbytes != data.nbytes:
             raise Bad(f"{data.nbytes} bytes of data for shape {shape} {dtype}")
         arr = np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
         if arr.dtype.kind == "f" and not np.isfinite(arr).all():

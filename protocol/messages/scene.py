@@ -36,7 +36,8 @@ class ResetRequest:
     """Reset the simulator to a scene's initial state.
 
     Attributes:
-        scene: scene name or path the simulator can load; "" reloads the current one.
+        scene: the name of a scene in the simulator's scene directory (letters, digits, "_"
+            and "-"; never a path); "" keeps the current one.
         seed: seed of the reset's randomness: the perturbation of the initial object poses
             (when the simulator perturbs) and the depth noise of every later observation
             (when it adds noise); the same seed gives the same episode start.

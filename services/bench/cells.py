@@ -24,6 +24,7 @@ from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.manifest import Manifest
 from services.launch.supervisor import Supervisor
+from services.sim.service import SCENE_DIR
 from services.sim.variation import with_sim_flags
 
 EPISODE_TIMEOUT_S = 1800.0
@@ -35,7 +36,8 @@ class EpisodeJob:
 
     Attributes:
         scene: scene name (for records).
-        scene_path: the scene file the simulator loads.
+        scene_path: the scene file the simulator loads; its folder must be the cells'
+            scene folder (`bench_manifest`), as the episode names the scene by its stem.
         policy: selection policy.
         trial: trial index on this scene.
         seed: episode seed.
@@ -57,15 +59,26 @@ class EpisodeJob:
 Done = Callable[[EpisodeJob, m.EpisodeResult | None, str, str], bool]
 
 
-def bench_manifest(manifest: Manifest, sim_flags: tuple[str, ...] = ()) -> Manifest:
+def bench_manifest(
+    manifest: Manifest, sim_flags: tuple[str, ...] = (), scene_dir: Path | None = None
+) -> Manifest:
     """`manifest` with the executive's step snapshots off (benchmarks need no pictures) and
     `sim_flags` (`services.sim.variation.sim_flags`: perturbation, depth noise) given to
-    its simulator."""
+    its simulator.
+
+    With `scene_dir`, the simulator looks scene names up there (a reset takes names, not
+    paths) and starts on the committed demo scene until the first episode's reset.
+    """
     services = tuple(
         dataclasses.replace(s, args=(*s.args, "--no-snapshots")) if s.name == K.PLANNER else s
         for s in manifest.services
     )
-    return with_sim_flags(dataclasses.replace(manifest, services=services), sim_flags)
+    scene_flags: tuple[str, ...] = ()
+    if scene_dir is not None:
+        boot = str(SCENE_DIR / "demo.json")
+        scene_flags = ("--scene-dir", str(scene_dir.resolve()), "--scene", boot)
+    manifest = dataclasses.replace(manifest, services=services)
+    return with_sim_flags(manifest, (*scene_flags, *sim_flags))
 
 
 class CellPool:
@@ -205,7 +218,7 @@ class CellPool:
         if bus is None:
             return None, "the cell pool is closed"
         request = m.EpisodeRequest(
-            scene=str(job.scene_path),
+            scene=job.scene_path.stem,  # a name in the cells' --scene-dir
             policy=job.policy,
             seed=job.seed,
             max_picks=job.max_picks,

@@ -186,7 +186,7 @@ def build_dataset(plan: DatasetPlan, stop: threading.Event, log=print) -> list[P
         log(f"[dataset] wrote {len(paths)} unfiltered scenes to {plan.out_dir}")
         return paths
     log(f"[dataset] starting {plan.cells} cell(s); logs in {builder.candidates_dir / 'logs'}")
-    manifest = bench_manifest(DEFAULT_MANIFEST)
+    manifest = bench_manifest(DEFAULT_MANIFEST, scene_dir=builder.candidates_dir)
     with CellPool(plan.cells, manifest, builder.candidates_dir / "logs", "dataset") as pool:
         pool.run(builder.jobs(), builder.on_done, stop)
     paths = builder.finish()

@@ -136,6 +136,22 @@ def find_scenes(spec: str | None, limit: int | None) -> list[Path]:
     return paths[:limit] if limit is not None else paths
 
 
+def scene_folder(paths: tuple[Path, ...]) -> Path:
+    """The one folder that holds every scene file of a run (the cells' simulators look
+    scene names up there).
+
+    Raises:
+        ConfigError: the files lie in more than one folder.
+    """
+    folders = sorted({p.resolve().parent for p in paths})
+    if len(folders) != 1:
+        raise ConfigError(
+            f"a bench run takes scenes from one folder, these come from {len(folders)}: "
+            "run each folder separately", folders=[str(f) for f in folders],
+        )  # fmt: skip
+    return folders[0]
+
+
 def _git_commit() -> str:
     try:
         out = subprocess.run(
@@ -262,6 +278,7 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
     """Run what `plan` asks (skipping finished episodes) and write the report; its path."""
     plan.out_dir.mkdir(parents=True, exist_ok=True)
     code = code_fingerprint()
+    scene_dir = scene_folder(plan.scene_paths)
     _check_resume(plan, code, {p.stem: file_hash(p) for p in plan.scene_paths})
     if drop_torn_tail(plan.jsonl):
         log(f"[bench] cut a torn last line from {plan.jsonl} (an interrupted write)")
@@ -288,7 +305,7 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         gen = {s.name: s.provenance.generator if s.provenance else "hand-built" for s in scenes}
         t0 = time.monotonic()
         cells = min(plan.cells, len(todo))
-        cell_manifest = bench_manifest(manifest, plan.sim_flags)
+        cell_manifest = bench_manifest(manifest, plan.sim_flags, scene_dir)
         with CellPool(cells, cell_manifest, plan.out_dir / "logs") as pool:
             log(f"[bench] {cells} cell(s) up in {time.monotonic() - t0:.0f} s")
             ready = check_policies(pool, plan.policies, log)

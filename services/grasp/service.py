@@ -8,6 +8,7 @@ import numpy as np
 
 from protocol import keys as K
 from protocol import messages as m
+from protocol.errors import InvalidRequest
 from services.common.service import Endpoint, Service
 from services.grasp.planner import GraspPlanner, GraspPlannerConfig
 
@@ -30,7 +31,25 @@ class GraspService(Service):
         The scene's occlusion volume (when perception kept one) makes other objects'
         occlusion regions obstacles of the hand and the arm; blocked-by relations are
         reported only for objects with no valid grasp.
+
+        Raises:
+            InvalidRequest: a negative seed (sampling takes seeds >= 0), or an object
+                segment with no points or with normals that do not pair with its points.
         """
+        if request.seed < 0:
+            raise InvalidRequest(f"seed must be >= 0, got {request.seed}", field="seed")
+        for i, o in enumerate(request.scene.objects):
+            where = f"scene.objects[{i}]"
+            if len(o.points_world) == 0:
+                raise InvalidRequest(
+                    f"object {o.object_id} has no points (perception sends only objects it "
+                    "saw)", field=f"{where}.points_world", object_id=o.object_id,
+                )  # fmt: skip
+            if o.normals_world.shape != o.points_world.shape:
+                raise InvalidRequest(
+                    f"{len(o.normals_world)} normals for {len(o.points_world)} points",
+                    field=f"{where}.normals_world", object_id=o.object_id,
+                )  # fmt: skip
         t0 = time.perf_counter()
         points = {o.object_id: o.points_world.astype(float) for o in request.scene.objects}
         normals = {o.object_id: o.normals_world.astype(float) for o in request.scene.objects}

@@ -8,6 +8,7 @@ import numpy as np
 
 from protocol import keys as K
 from protocol import messages as m
+from protocol.errors import InvalidRequest
 from services.common.service import Endpoint, Service
 from services.common.visibility import seen_min_pixels
 from services.perception.boundaries import BoundaryConfig, mask_boundaries
@@ -17,6 +18,51 @@ from services.perception.pointcloud import CloudConfig, object_clouds
 
 def _xyz(v: np.ndarray) -> tuple[float, float, float]:
     return float(v[0]), float(v[1]), float(v[2])
+
+
+# Instance ids index per-label tables (`scipy.ndimage.find_objects` makes one entry per id up
+# to the largest), so an id of 2**31 would ask for gigabytes; scenes number objects from 1.
+MAX_INSTANCE_ID = 65535
+
+
+def check_observation(obs: m.Observation) -> None:
+    """Refuse a frame that back-projection cannot use, naming the field.
+
+    Raises:
+        InvalidRequest: an empty image; depth or segmentation of another size than the
+            RGB image; a focal length that is not finite and positive, or another camera
+            value that is not finite; a negative or non-finite depth (0 = no return is
+            fine); a segmentation id above `MAX_INSTANCE_ID`.
+    """
+    h, w = obs.rgb.shape[:2]
+    if h == 0 or w == 0:
+        raise InvalidRequest(f"the image is {w}x{h} px", field="observation.rgb")
+    for name, image in (("depth_m", obs.depth_m), ("segmentation", obs.segmentation)):
+        if image.shape != (h, w):
+            raise InvalidRequest(
+                f"{name} is {image.shape}, the RGB image is {(h, w)}",
+                field=f"observation.{name}",
+            )
+    K = obs.camera.K
+    if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0):
+        raise InvalidRequest(
+            f"focal lengths must be finite and > 0, got fx={K[0, 0]} fy={K[1, 1]}",
+            field="observation.camera.K",
+        )
+    if not np.isfinite(obs.camera.T_world_camera).all():
+        raise InvalidRequest("the pose is not finite", field="observation.camera.T_world_camera")
+    if not np.isfinite(obs.depth_m).all():
+        raise InvalidRequest("depth is NaN or inf", field="observation.depth_m")
+    lowest = float(obs.depth_m.min())
+    if lowest < 0:
+        raise InvalidRequest(
+            f"depth must be >= 0 [m] (0 = no return), got {lowest}", field="observation.depth_m"
+        )
+    highest = int(obs.segmentation.max())
+    if highest > MAX_INSTANCE_ID:
+        raise InvalidRequest(
+            f"instance id {highest} above {MAX_INSTANCE_ID}", field="observation.segmentation"
+        )
 
 
 class PerceptionService(Service):
@@ -71,8 +117,13 @@ class PerceptionService(Service):
         }
 
     def perceive(self, request: m.PerceiveRequest) -> m.SceneState:
-        """Segment, back-project and summarise one observation; fuse it into the volume."""
+        """Segment, back-project and summarise one observation; fuse it into the volume.
+
+        Raises:
+            InvalidRequest: the observation is unusable (`check_observation`).
+        """
         obs = request.observation
+        check_observation(obs)
         clouds = object_clouds(
             obs.depth_m, obs.segmentation, obs.camera.K, obs.camera.T_world_camera, self.config
         )

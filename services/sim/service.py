@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 
 from protocol import keys as K
 from protocol import messages as m
-from protocol.errors import NotFound
+from protocol.errors import ConfigError, InvalidRequest, NotFound
 from services.common.service import Endpoint, Service
 from services.robot import load_robot
 from services.sim.depth_noise import DEPTH_NOISE_STREAM, DepthNoiseConfig, apply_depth_noise
@@ -21,6 +22,7 @@ from services.sim.scene import Pose, Scene, load_scene
 from services.sim.simulator import OBSERVE_Q, Simulator, TrajectorySegment
 
 SCENE_DIR = Path(__file__).resolve().parents[2] / "data" / "scenes"
+SCENE_NAME = re.compile(r"[A-Za-z0-9_-]+")  # a scene file's stem: no separators, no ".."
 
 
 @dataclass(frozen=True)
@@ -28,8 +30,9 @@ class SimConfig:
     """Simulator service settings.
 
     Attributes:
-        scene: scene name (a file `<scene_dir>/<name>.json`) or a path to a scene file.
-        scene_dir: where scene names are looked up.
+        scene: the first scene: a name (the file `<scene_dir>/<name>.json`) or a path to a
+            scene file (this config is the operator's; a reset request takes names only).
+        scene_dir: where scene names are looked up; resets read no scene file elsewhere.
         width_px: camera image width [px].
         height_px: camera image height [px].
         sleep: let bodies at rest sleep (`services.sim.world`); False simulates all.
@@ -51,16 +54,42 @@ class SimConfig:
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
 
 
+def known_scenes(scene_dir: Path) -> list[str]:
+    """Names of the scenes in `scene_dir` (stems of its ``*.json`` files), sorted."""
+    return sorted(p.stem for p in scene_dir.glob("*.json") if SCENE_NAME.fullmatch(p.stem))
+
+
 def resolve_scene(name: str, scene_dir: Path) -> Path:
-    """Path of scene `name`: an existing file path, or `<scene_dir>/<name>.json`."""
-    path = Path(name)
-    if path.suffix == ".json" and path.is_file():
-        return path
+    """Path of scene `name`, the file `<scene_dir>/<name>.json`; never a file elsewhere.
+
+    Raises:
+        InvalidRequest: `name` is not a name (a path, "..", empty, other characters).
+        NotFound: no such scene; the evidence lists the known names (no server paths).
+    """
+    if not SCENE_NAME.fullmatch(name):
+        raise InvalidRequest(
+            f"scene must be a name of letters, digits, '_' or '-', not {name[:80]!r}",
+            field="scene", known=known_scenes(scene_dir),
+        )  # fmt: skip
     candidate = scene_dir / f"{name}.json"
     if candidate.is_file():
         return candidate
-    known = sorted(p.stem for p in scene_dir.glob("*.json"))
-    raise NotFound(f"no scene {name!r}", scene_dir=str(scene_dir), known=known)
+    raise NotFound(f"no scene {name!r}", field="scene", known=known_scenes(scene_dir))
+
+
+def startup_scene(scene: str, scene_dir: Path) -> tuple[str, Path]:
+    """(name, file) of the configured first scene: a name in `scene_dir`, or a ``.json``
+    path (the operator's command line may point anywhere; a reset takes names only).
+
+    Raises:
+        ConfigError: `scene` is a path to no file.
+    """
+    if scene.endswith(".json"):
+        path = Path(scene)
+        if not path.is_file():
+            raise ConfigError(f"no scene file {scene!r}", scene=scene)
+        return path.stem, path
+    return scene, resolve_scene(scene, scene_dir)
 
 
 class SimService(Service):
@@ -72,10 +101,12 @@ class SimService(Service):
         super().__init__(instance)
         self.config = config
         self.robot = load_robot()
-        self._load(config.scene)
+        self._load(*startup_scene(config.scene, config.scene_dir))
 
-    def _load(self, scene: str, seed: int = 0) -> None:
-        self.scene: Scene = load_scene(resolve_scene(scene, self.config.scene_dir))
+    def _load(self, name: str, path: Path, seed: int = 0) -> None:
+        """Load scene file `path` as the scene called `name` (what resets compare with)."""
+        self.scene: Scene = load_scene(path)
+        self._scene_name = name
         c = self.config
         self.sim = Simulator(self.scene, self.robot, c.width_px, c.height_px, c.sleep)
         self._start(seed)
@@ -106,9 +137,14 @@ class SimService(Service):
 
     def reset(self, request: m.ResetRequest) -> m.EpisodeInfo:
         """Reload the scene (or another) with the arm at the observe pose; the seed
-        perturbs the initial state and seeds the observations' noise (when configured)."""
-        if request.scene and request.scene != self.scene.name:
-            self._load(request.scene, request.seed)
+        perturbs the initial state and seeds the observations' noise (when configured).
+
+        `request.scene` is a scene name in the configured scene directory ("" = the loaded
+        scene); a path is refused, so a reset reads no file outside that directory.
+        """
+        if request.scene and request.scene != self._scene_name:
+            self._load(request.scene, resolve_scene(request.scene, self.config.scene_dir),
+                       request.seed)  # fmt: skip
         else:
             self._start(request.seed)
         return self.episode_info(m.EpisodeInfoRequest())

@@ -123,12 +123,12 @@ def test_config_refuses_negative_magnitudes():
 def test_service_reset_reports_the_initial_state_hash():
     """The sim service's EpisodeInfo carries the start state's hash: equal for equal seeds,
     different for different seeds, and the privileged state shows the same poses."""
-    svc = SimService(SimConfig(scene=str(STACKED), perturb=BENCH))
+    svc = SimService(SimConfig(scene=STACKED.stem, perturb=BENCH))
     try:
         a = svc.reset(m.ResetRequest(scene="", seed=11))
         poses_a = svc.state(m.SimStateRequest()).object_positions_m
         b = svc.reset(m.ResetRequest(scene="", seed=12))
-        c = svc.reset(m.ResetRequest(scene=str(STACKED), seed=11))
+        c = svc.reset(m.ResetRequest(scene=STACKED.stem, seed=11))
         poses_c = svc.state(m.SimStateRequest()).object_positions_m
         assert a.initial_state_hash == c.initial_state_hash != b.initial_state_hash
         assert svc.episode_info(m.EpisodeInfoRequest()).initial_state_hash == c.initial_state_hash
