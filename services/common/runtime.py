@@ -54,9 +54,19 @@ def run(service: Service, connect: str, ns: str, stop: threading.Event | None = 
         service.close()
 
 
+def _prog() -> str | None:
+    """``python -m services.<name>`` when a service runs that way; None: argparse's default.
+
+    Under ``-m`` argparse would call the program ``__main__.py``.
+    """
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    module = spec.name.removesuffix(".__main__") if spec is not None else ""
+    return f"python -m {module}" if module.startswith("services.") else None
+
+
 def common_parser(description: str) -> argparse.ArgumentParser:
     """Argument parser with the flags every service takes."""
-    parser = argparse.ArgumentParser(description=description)
+    parser = argparse.ArgumentParser(prog=_prog(), description=description)
     parser.add_argument(
         "--connect",
         default=DEFAULT_CONNECT,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import os
 import sys
 
@@ -16,6 +17,18 @@ COMMANDS = {
         "cmd_demo",
         "add_demo_args",
         "run one episode on the bundled demo scene, headless",
+    ),
+    "episode": (
+        "services.launch.episode",
+        "cmd_episode",
+        "add_episode_args",
+        "run one episode on a cell that is already up (e.g. after `torc up`)",
+    ),
+    "policy": (
+        "services.launch.policy",
+        "cmd_policy",
+        "add_policy_args",
+        "list the live selection policies, or switch the planner's active one",
     ),
     "up": (
         "services.launch.up",
@@ -61,6 +74,14 @@ def _chosen(argv: list[str]) -> str | None:
     return next((a for a in argv if a in COMMANDS), None)
 
 
+def version() -> str:
+    """The installed torc distribution's version (what the services' health replies say)."""
+    try:
+        return importlib.metadata.version("torc")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed; `pip install -e .` installs it)"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `torc` console script."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; osmesa/glfw do not work
@@ -71,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         "Each stage (sim, perception, grasp, motion, policy, planner, vlm_gateway) runs "
         "as its own process and talks MessagePack over Zenoh.",
     )
+    parser.add_argument("--version", action="version", version=f"torc {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     chosen = _chosen(argv)
     for name, (module_name, run, add_args, text) in COMMANDS.items():

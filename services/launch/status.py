@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import zenoh
 
 from protocol import codec
 from protocol.bus import RELIABLE, Bus
 from protocol.errors import ConfigError, DecodeError
-from protocol.keys import HEALTH, ROOT, Keys, alive_all_namespaces
+from protocol.keys import HEALTH, PLANNER, ROOT, Keys, alive_all_namespaces
 from protocol.messages import ErrorReply, HealthReply, HealthRequest
 
 HEALTH_TIMEOUT_S = 1.0  # default wait for health replies [s]
@@ -47,6 +47,7 @@ class ServiceStatus:
         uptime_s: uptime from the health reply [s]; None when it did not answer.
         version: version from the health reply; None when it did not answer.
         error: why there is no health reply; None when there is one.
+        detail: service-specific status from the health reply (the planner's ``policy``).
     """
 
     ns: str
@@ -55,6 +56,7 @@ class ServiceStatus:
     uptime_s: float | None = None
     version: str | None = None
     error: str | None = None
+    detail: dict[str, str] = field(default_factory=dict)
 
 
 def service_status(
@@ -82,7 +84,11 @@ def service_status(
         if answer is None:
             answer = answers[(n, service)].get("", f"no health reply within {timeout_s:.1f} s")
         if isinstance(answer, HealthReply):
-            rows.append(ServiceStatus(n, service, instance, answer.uptime_s, answer.version))
+            rows.append(
+                ServiceStatus(
+                    n, service, instance, answer.uptime_s, answer.version, detail=answer.detail
+                )
+            )
         else:
             rows.append(ServiceStatus(n, service, instance, error=answer))
     return rows
@@ -123,7 +129,10 @@ def _collect(replies) -> dict[str, HealthReply | str]:
 
 
 def format_status(rows: list[ServiceStatus] | list[tuple[str, str, str]]) -> str:
-    """A text table of services: NS, SERVICE, INSTANCE and, for `ServiceStatus` rows, health."""
+    """A text table of services: NS, SERVICE, INSTANCE and, for `ServiceStatus` rows, health.
+
+    The planner's row also names its active selection policy.
+    """
     if not rows:
         return "no live services"
     table = [("NS", "SERVICE", "INSTANCE", "UPTIME", "VERSION / ERROR")]
@@ -131,6 +140,8 @@ def format_status(rows: list[ServiceStatus] | list[tuple[str, str, str]]) -> str
         if isinstance(row, ServiceStatus):
             uptime = _format_uptime(row.uptime_s) if row.uptime_s is not None else "-"
             health = row.version if row.error is None else f"error: {row.error}"
+            if row.service == PLANNER and "policy" in row.detail:
+                health = f"{health or ''}, active policy {row.detail['policy']}"
             table.append((row.ns, row.service, row.instance, uptime, health or ""))
         else:
             table.append((*row, "", ""))

@@ -14,6 +14,7 @@ from protocol.bus import Bus, open_session, router_config
 from protocol.errors import TorcError
 from protocol.keys import check_name
 from protocol.router import Router
+from services.launch import flags
 from services.launch.manifest import Manifest, check_modules, load_manifest
 from services.launch.status import HEALTH_TIMEOUT_S, format_status, service_status
 from services.launch.supervisor import REPO_ROOT, Supervisor
@@ -71,10 +72,13 @@ def add_up_args(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--connect",
+        type=flags.endpoint,
         default=None,
         help="use the router at this endpoint (tcp/HOST:PORT) instead of starting one",
     )
-    parser.add_argument("--ns", default=DEFAULT_NS, help=f"cell namespace (default {DEFAULT_NS})")
+    parser.add_argument(
+        "--ns", type=flags.name, default=DEFAULT_NS, help=f"cell namespace (default {DEFAULT_NS})"
+    )
     parser.add_argument(
         "--manifest",
         default=DEFAULT_MANIFEST,
@@ -87,7 +91,7 @@ def add_up_args(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--ready-timeout",
-        type=float,
+        type=flags.positive_float,
         default=DEFAULT_READY_TIMEOUT_S,
         help=f"how long to wait for every service [s] (default {DEFAULT_READY_TIMEOUT_S:g})",
     )
@@ -120,6 +124,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 _say(f"[launcher] router listening on {router.endpoint}")
             else:
                 connect = args.connect
+                flags.connect(connect, "launcher").close()  # before starting anything
             return _run(manifest, connect, args, log_dir, stop)
         except TorcError as exc:
             print(f"error: {exc}", file=sys.stderr)
@@ -163,22 +168,26 @@ def add_status_args(parser: argparse.ArgumentParser) -> None:
     """Flags of `torc status`."""
     parser.add_argument(
         "--connect",
+        type=flags.endpoint,
         default=DEFAULT_CONNECT,
         help=f"router endpoint to ask (default {DEFAULT_CONNECT})",
     )
-    parser.add_argument("--ns", default=None, help="only this namespace (default: all)")
+    parser.add_argument(
+        "--ns", type=flags.name, default=None, help="only this namespace (default: all)"
+    )
     parser.add_argument(
         "--timeout",
-        type=float,
+        type=flags.positive_float,
         default=HEALTH_TIMEOUT_S,
         help=f"wait for health replies [s] (default {HEALTH_TIMEOUT_S:g})",
     )
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    """Print a table of the live services and their health. Returns the exit code."""
+    """Print a table of the live services and their health (the planner's with its active
+    policy). Returns the exit code."""
     try:
-        with Bus.connect(args.connect, "status") as bus:
+        with flags.connect(args.connect, "status") as bus:
             rows = service_status(bus, args.ns, args.timeout)
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -194,6 +203,7 @@ def add_router_args(parser: argparse.ArgumentParser) -> None:
     """Flags of `torc router`."""
     parser.add_argument(
         "--listen",
+        type=flags.endpoint,
         default=DEFAULT_CONNECT,
         help=f"endpoint to listen on (default {DEFAULT_CONNECT}; tcp/0.0.0.0:PORT for others)",
     )

@@ -28,7 +28,8 @@ def record(scene: str = "s1", policy: str = "random", trial: int = 0) -> Episode
     return EpisodeRecord(
         scene=scene, policy=policy, trial=trial, seed=7, success=True, reason="target_picked",
         detail="", picks=2, drops=0, oracle_picks=2, episode_s=4.0, steps=(step, moved),
-        versions={"torc": "0.1.0"}, cell="bench-0", disturbances=2, initial_state="9f3a0c0123456789",
+        versions={"torc": "0.1.0"}, cell="bench-0", disturbances=2,
+        initial_state="9f3a0c0123456789",
     )  # fmt: skip
 
 

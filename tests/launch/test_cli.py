@@ -42,3 +42,23 @@ def test_an_unknown_command_is_refused(capsys):
         main(["stauts"])
     assert info.value.code == 2
     assert "status" in capsys.readouterr().err
+
+
+def test_version_prints_the_installed_version(capsys):
+    """`torc --version` prints ``torc <version>`` of the installed distribution and exits 0."""
+    import importlib.metadata
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"torc {importlib.metadata.version('torc')}"
+
+
+def test_a_service_help_names_the_service():
+    """`python -m services.planner --help` shows that command as the program, not __main__.py."""
+    out = subprocess.run(
+        [sys.executable, "-m", "services.planner", "--help"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("usage: python -m services.planner ")
