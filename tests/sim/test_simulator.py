@@ -24,9 +24,9 @@ from services.sim.scene import (
 )
 from services.sim.simulator import OBSERVE_Q, Simulator, TrajectorySegment
 from services.sim.world import object_body_name
+from tests.sim.arm_moves import R_TOP_DOWN, ik, move
 
 DEMO = Path(__file__).resolve().parents[2] / "data" / "scenes" / "demo.json"
-R_TOP_DOWN = np.diag([1.0, -1.0, -1.0])  # panda_hand z pointing down [world]
 
 
 @pytest.fixture(scope="module")
@@ -55,34 +55,6 @@ def _box_scene(*boxes: tuple[int, tuple[float, float]]) -> Scene:
         for oid, (x, y) in boxes
     )
     return Scene("boxes", 0, "", TableSpec(), BinSpec(), TargetSpec(boxes[0][0], "a box"), objects)
-
-
-def _ik(robot, tcp_m, q0, R_world_hand=R_TOP_DOWN) -> np.ndarray:
-    """Damped least squares on `panda_hand` for a TCP position [m] and hand rotation."""
-    fid = robot.frame_id("panda_hand")
-    target = pin.SE3(R_world_hand, np.asarray(tcp_m) - R_world_hand[:, 2] * 0.1034)
-    data, q = robot.model.createData(), np.array(q0, float)
-    for _ in range(300):
-        pin.framesForwardKinematics(robot.model, data, robot.full_q(q))
-        err = pin.log6(data.oMf[fid].actInv(target)).vector
-        if np.linalg.norm(err) < 1e-6:
-            break
-        J = pin.computeFrameJacobian(robot.model, data, robot.full_q(q), fid, pin.LOCAL)[:, :7]
-        q = np.clip(
-            q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), err),
-            robot.lower_rad,
-            robot.upper_rad,
-        )
-    if np.linalg.norm(err) > 1e-4:
-        raise RuntimeError(f"IK did not converge for {tcp_m}: error {np.linalg.norm(err)}")
-    return q
-
-
-def _move(q_from, q_to, duration_s: float, gripper: str = "none") -> TrajectorySegment:
-    """Rest-to-rest quintic (minimum-jerk) line from `q_from`, 25 samples from t = 0."""
-    s = np.linspace(0.0, 1.0, 25)
-    r = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-    return TrajectorySegment(s * duration_s, np.outer(1 - r, q_from) + np.outer(r, q_to), gripper)
 
 
 def test_mujoco_kinematics_match_pinocchio(robot) -> None:
@@ -159,25 +131,25 @@ def test_physical_pick_and_place_in_bin(robot) -> None:
     """Fingers close on a box, friction lifts it 15 cm with the hand, it lands in the bin."""
     sim = Simulator(_box_scene((1, (0.55, 0.0))), robot)
     home = np.array(robot.spec.home_q)
-    above = _ik(robot, (0.55, 0.0, 0.25), home)
-    grasp = _ik(robot, (0.55, 0.0, 0.07), above)
-    lifted = _ik(robot, (0.55, 0.0, 0.22), grasp)
-    over_bin = _ik(robot, (0.35, -0.62, 0.25), lifted)
+    above = ik(robot, (0.55, 0.0, 0.25), home)
+    grasp = ik(robot, (0.55, 0.0, 0.07), above)
+    lifted = ik(robot, (0.55, 0.0, 0.22), grasp)
+    over_bin = ik(robot, (0.35, -0.62, 0.25), lifted)
     sim.settle(0.3)
-    out = sim.execute([_move(home, above, 2.0, "open"), _move(above, grasp, 1.5, "close")])
+    out = sim.execute([move(home, above, 2.0, "open"), move(above, grasp, 1.5, "close")])
     assert out.ok, out.reason
     assert out.grasped_after_close == 1
     assert 0.04 < sim.gripper_width_m() < 0.05  # fingers rest on the 5 cm box
     z_box, z_tcp = sim.object_poses()[1][2, 3], _tcp_z(sim)
 
-    out = sim.execute([_move(grasp, lifted, 1.5)])
+    out = sim.execute([move(grasp, lifted, 1.5)])
     assert out.ok, out.reason
     assert out.held_object_id == 1
     rise_box, rise_tcp = sim.object_poses()[1][2, 3] - z_box, _tcp_z(sim) - z_tcp
     assert rise_tcp == pytest.approx(0.15, abs=0.01)
     assert rise_box == pytest.approx(rise_tcp, abs=0.01)
 
-    out = sim.execute([_move(lifted, over_bin, 2.5, "open"), _move(over_bin, OBSERVE_Q, 2.0)])
+    out = sim.execute([move(lifted, over_bin, 2.5, "open"), move(over_bin, OBSERVE_Q, 2.0)])
     assert out.ok, out.reason
     assert out.held_object_id is None
     assert out.in_bin_ids == (1,) and out.dropped_ids == ()
@@ -196,14 +168,14 @@ def test_pushed_off_table_is_dropped(robot) -> None:
     sim.settle(0.5)
     assert _asleep(sim, 1) and _asleep(sim, 2)
     home = np.array(robot.spec.home_q)
-    start = _ik(robot, (0.50, 0.22, 0.15), home)  # the descent clears the box
-    low = _ik(robot, (0.50, 0.22, 0.04), start)
-    end = _ik(robot, (0.50, 0.55, 0.04), low)
+    start = ik(robot, (0.50, 0.22, 0.15), home)  # the descent clears the box
+    low = ik(robot, (0.50, 0.22, 0.04), start)
+    end = ik(robot, (0.50, 0.55, 0.04), low)
     out = sim.execute(
         [
-            _move(home, start, 1.5, "close"),
-            _move(start, low, 1.0),
-            _move(low, end, 1.5),
+            move(home, start, 1.5, "close"),
+            move(start, low, 1.0),
+            move(low, end, 1.5),
             TrajectorySegment(np.array([0.0, 1.0]), np.stack([end, end])),  # let it fall
         ]
     )
@@ -242,9 +214,9 @@ def test_driving_into_the_table_is_reported(robot) -> None:
     """Commanding the hand 5 cm into the table stops execution with a collision reason."""
     sim = Simulator(_box_scene((1, (0.45, 0.3))), robot)
     home = np.array(robot.spec.home_q)
-    above = _ik(robot, (0.7, 0.0, 0.2), home)
-    below = _ik(robot, (0.7, 0.0, -0.05), above)
-    out = sim.execute([_move(home, above, 2.0), _move(above, below, 1.0)])
+    above = ik(robot, (0.7, 0.0, 0.2), home)
+    below = ik(robot, (0.7, 0.0, -0.05), above)
+    out = sim.execute([move(home, above, 2.0), move(above, below, 1.0)])
     assert not out.ok
     assert out.segments_done == 1
     assert "collided" in out.reason or "track" in out.reason
@@ -255,15 +227,15 @@ def _top_down_pick(sim: Simulator, robot, yaw_rad: float) -> int | None:
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_TOP_DOWN
     x, y, _ = sim.scene.object(sim.scene.target.object_id).pose.position_m
-    above = _ik(robot, (x, y, 0.30), np.array(robot.spec.home_q), R)
-    grasp = _ik(robot, (x, y, 0.05), above, R)
-    lifted = _ik(robot, (x, y, 0.25), grasp, R)
+    above = ik(robot, (x, y, 0.30), np.array(robot.spec.home_q), R)
+    grasp = ik(robot, (x, y, 0.05), above, R)
+    lifted = ik(robot, (x, y, 0.25), grasp, R)
     home = np.array(robot.spec.home_q)
     out = sim.execute(
         [
-            _move(home, above, 2.0, "open"),
-            _move(above, grasp, 1.5, "close"),
-            _move(grasp, lifted, 1.5),
+            move(home, above, 2.0, "open"),
+            move(above, grasp, 1.5, "close"),
+            move(grasp, lifted, 1.5),
         ]
     )
     return out.held_object_id
