@@ -4,6 +4,12 @@ Everything that must arrive (requests, replies, frames, events) goes with reliab
 transport and `CongestionControl.BLOCK` on the `DATA` priority; droppable traffic
 (logs) would go with `DROP` on `DATA_LOW`, so the two never share a queue
 (eclipse-zenoh/zenoh #2258, #2584).
+
+Epochs: every bus has an epoch, a random id chosen when its process starts (16 hex
+digits). `serve` sends it with every reply, as the Zenoh attachment of a good reply and
+as `evidence["epoch"]` of an error reply (Zenoh's error replies carry no attachment), so
+no message type changes. `call_with_epoch` hands it to the caller, who can tell a
+restarted service (a new epoch) from the one it talked to before.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import queue
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -36,6 +43,12 @@ Rep = TypeVar("Rep")
 BLOCK = zenoh.CongestionControl.BLOCK
 DATA = zenoh.Priority.DATA
 RELIABLE: dict[str, Any] = {"congestion_control": BLOCK, "priority": DATA}
+EPOCH = "epoch"  # the evidence key of the server's epoch in an error reply
+
+
+def new_epoch() -> str:
+    """A fresh epoch: 16 random hex digits naming one start of one process."""
+    return secrets.token_hex(8)
 
 
 def client_config(connect: str) -> zenoh.Config:
@@ -64,15 +77,16 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
         raise ServiceUnavailable(f"cannot open the {what} Zenoh session: {exc}") from exc
 
 
-def error_reply(exc: BaseException, service: str) -> ErrorReply:
-    """The wire form of an exception raised in a handler."""
+def error_reply(exc: BaseException, service: str, epoch: str = "") -> ErrorReply:
+    """The wire form of an exception raised in a handler of the service at `epoch`."""
+    stamp = {EPOCH: epoch} if epoch else {}
     if isinstance(exc, TorcError):
-        evidence = {k: _plain(v) for k, v in exc.evidence.items()}
+        evidence = {**{k: _plain(v) for k, v in exc.evidence.items()}, **stamp}
         return ErrorReply(code=exc.code, message=exc.message, evidence=evidence, service=service)
     return ErrorReply(
         code="internal",
         message=f"{type(exc).__name__}: {exc}",
-        evidence={},
+        evidence=stamp,
         service=service,
     )
 
@@ -113,11 +127,19 @@ class Bus:
         session: an open Zenoh session (see `connect`).
         service: name used in error replies sent from this bus.
         workers: threads that run request handlers (handlers of one bus share them).
+        epoch: this process's epoch, sent with every reply (default: a fresh one).
     """
 
-    def __init__(self, session: zenoh.Session, service: str = "client", workers: int = 1) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        service: str = "client",
+        workers: int = 1,
+        epoch: str = "",
+    ) -> None:
         self.session = session
         self.service = service
+        self.epoch = epoch or new_epoch()
         self._served: list[_Served] = []
         self._subscribers: list[Any] = []
         self._tokens: list[Any] = []
@@ -131,9 +153,12 @@ class Bus:
             w.start()
 
     @classmethod
-    def connect(cls, endpoint: str, service: str = "client", workers: int = 1) -> Bus:
+    def connect(
+        cls, endpoint: str, service: str = "client", workers: int = 1, epoch: str = ""
+    ) -> Bus:
         """Open a client session to the router at `endpoint` (``tcp/HOST:PORT``)."""
-        return cls(open_session(client_config(endpoint), f"{service} client"), service, workers)
+        session = open_session(client_config(endpoint), f"{service} client")
+        return cls(session, service, workers, epoch)
 
     # ------------------------------------------------------------ serving
 
@@ -141,7 +166,7 @@ class Bus:
         """Answer queries on `key`: decode `request_type`, call `handler`, reply its result.
 
         A decode failure or an exception in the handler becomes an `ErrorReply`; the bus
-        keeps serving.
+        keeps serving. Every reply carries this bus's epoch.
         """
         served = _Served(key, request_type, handler, None)
         served.queryable = self.session.declare_queryable(
@@ -167,14 +192,15 @@ class Bus:
                 raise DecodeError("query carries no payload", field="<root>")
             request: Any = codec.decode(payload.to_bytes(), served.request_type)
             reply = served.handler(request)
-            query.reply(served.key, codec.encode(reply))  # QoS follows the query (RELIABLE)
+            # QoS follows the query (RELIABLE); the attachment names this process's start
+            query.reply(served.key, codec.encode(reply), attachment=self.epoch.encode())
         except Exception as exc:  # the service must survive any request
             if not isinstance(exc, TorcError):
                 log.exception("handler for %s raised", served.key)
             else:
                 log.warning("request on %s failed: %s", served.key, exc)
             try:
-                query.reply_err(codec.encode(error_reply(exc, self.service)))
+                query.reply_err(codec.encode(error_reply(exc, self.service, self.epoch)))
             except zenoh.ZError as send_exc:
                 log.error("could not send the error reply on %s: %s", served.key, send_exc)
 
@@ -182,6 +208,17 @@ class Bus:
 
     def call(self, key: str, request: Any, reply_type: type[Rep], timeout_s: float) -> Rep:
         """Send `request` to the queryable on `key` and wait for its typed reply.
+
+        Raises: as `call_with_epoch`.
+        """
+        return self.call_with_epoch(key, request, reply_type, timeout_s)[0]
+
+    def call_with_epoch(
+        self, key: str, request: Any, reply_type: type[Rep], timeout_s: float
+    ) -> tuple[Rep, str]:
+        """`call`, also returning the epoch of the process that answered ("" if it sent none).
+
+        An error reply's epoch is in the raised error's ``evidence["epoch"]``.
 
         Raises:
             ServiceUnavailable: nothing serves `key` (not started or crashed).
@@ -199,7 +236,9 @@ class Bus:
         )
         for reply in replies:
             if reply.ok is not None:
-                return codec.decode(reply.ok.payload.to_bytes(), reply_type)
+                stamp = reply.ok.attachment
+                epoch = stamp.to_bytes().decode("ascii", "replace") if stamp else ""
+                return codec.decode(reply.ok.payload.to_bytes(), reply_type), epoch
             if reply.err is None:
                 continue
             raw = reply.err.payload.to_bytes()

@@ -42,7 +42,7 @@ def run(service: Service, connect: str, ns: str, stop: threading.Event | None = 
     stop = stop or threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    bus = Bus.connect(connect, service.name, workers=service.workers)
+    bus = Bus.connect(connect, service.name, workers=service.workers, epoch=service.epoch)
     try:
         service.on_connect(bus)
         served = bind(service, bus, ns)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +29,13 @@ class Endpoint:
 
 
 class Service:
-    """Base of every service. Subclasses set `name` and list their `endpoints()`."""
+    """Base of every service. Subclasses set `name` and list their `endpoints()`.
+
+    Attributes:
+        epoch: 16 random hex digits chosen when this instance starts; the runtime's bus
+            sends it with every reply (see `protocol.bus`) and `health` reports it, so a
+            caller can tell a restarted service from the one it talked to before.
+    """
 
     name: ClassVar[str] = ""
     workers: ClassVar[int] = 1  # handler threads; >1 lets quick requests pass a long one
@@ -36,6 +43,7 @@ class Service:
     def __init__(self, instance: str = "0") -> None:
         self.instance = instance
         self._started = time.monotonic()
+        self.epoch = secrets.token_hex(8)  # as protocol.bus.new_epoch, without Zenoh here
 
     def endpoints(self) -> list[Endpoint]:
         """The service's request handlers (the runtime adds `health`)."""
@@ -49,13 +57,13 @@ class Service:
         return {}
 
     def health(self, _request: HealthRequest) -> HealthReply:
-        """Answer a health request."""
+        """Answer a health request; the detail always names this instance's `epoch`."""
         return HealthReply(
             service=self.name,
             instance=self.instance,
             version=VERSION,
             uptime_s=time.monotonic() - self._started,
-            detail=self.health_detail(),
+            detail={**self.health_detail(), "epoch": self.epoch},
         )
 
     def close(self) -> None:

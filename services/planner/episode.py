@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import PlanningFailed, RequestTimeout, ServiceUnavailable
 from protocol.messages.planner import EndReason
@@ -44,6 +45,54 @@ def with_times(record: m.StepRecord, times: dict[str, float], step_s: float) -> 
     return dataclasses.replace(record, service_s=dict(times), step_s=step_s)
 
 
+# A restart of these mid-episode loses the episode's state (see `Epochs`).
+STATEFUL_SERVICES = frozenset({K.SIM, K.PERCEPTION})
+
+
+@dataclass
+class Epochs:
+    """The epoch of each service the episode has heard from, and which must not change.
+
+    The sim holds the episode's world: which objects are in the bin, where the others
+    lie, the arm's pose. A restarted sim loads a fresh scene, so replies from it describe
+    a world that is not this episode's (removed objects back on the table). Perception
+    fuses the episode's observations into one occlusion volume keyed by episode id; a
+    restarted perception has forgotten the earlier views. A new epoch of either ends the
+    episode with `service_error` (the bench reruns it), never a success.
+
+    Grasp, motion and the policies answer each request from the request alone (scene,
+    start state, candidates travel in it; the ORACLE re-reads the sim's scene when its
+    cache is cold), so a restarted one answers as the old one would: its new epoch is
+    recorded and the episode goes on.
+
+    Attributes:
+        seen: service name (``sim``, ``policy/random``) -> the epoch heard last.
+        stateful: services whose epoch must stay fixed for the whole episode.
+    """
+
+    seen: dict[str, str] = field(default_factory=dict)
+    stateful: frozenset[str] = STATEFUL_SERVICES
+
+    def check(self, service: str, epoch: str) -> None:
+        """Record `epoch` of `service` ("": it sent none, nothing to check).
+
+        Raises:
+            EpisodeOver: ``service_error``; a stateful service answered from a new epoch.
+        """
+        if not epoch:
+            return
+        before = self.seen.setdefault(service, epoch)
+        if before == epoch:
+            return
+        if service in self.stateful:
+            raise EpisodeOver(
+                "service_error",
+                f"{service} restarted during the episode (epoch {before} -> {epoch}); "
+                "its state of this episode is lost",
+            )
+        self.seen[service] = epoch
+
+
 @dataclass
 class EpisodeState:
     request: m.EpisodeRequest
@@ -52,6 +101,7 @@ class EpisodeState:
     dropped: set[int] = field(default_factory=set)
     removed: set[int] = field(default_factory=set)  # in the bin
     steps: list[m.StepRecord] = field(default_factory=list)
+    epochs: Epochs = field(default_factory=Epochs)
 
 
 class EpisodeOver(Exception):

@@ -3,6 +3,8 @@
 The executive calls every other service through a `client` (the bus) and asks the active
 selection policy which object to remove whenever the target itself cannot be picked.
 The active policy can change while an episode runs; the change takes effect next step.
+Every reply names the epoch of the process that sent it; the episode's `Epochs` end it
+with `service_error` when the sim or perception restarted under it (see `Epochs`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from services.planner.config import ExecutiveConfig
 from services.planner.episode import (
     EpisodeOver,
     EpisodeState,
+    Epochs,
     StepFailed,
     failure_reason,
     why,
@@ -34,9 +37,15 @@ from services.planner.select_request import candidates_of, select_request
 
 
 class Client(Protocol):
-    """What the executive needs from the bus."""
+    """What the executive needs from the bus (`Bus`, `LocalCell`)."""
 
-    def call(self, key: str, request: Any, reply_type: type, timeout_s: float) -> Any: ...
+    def call_with_epoch(
+        self, key: str, request: Any, reply_type: type, timeout_s: float
+    ) -> tuple[Any, str]:
+        """The typed reply and the answering process's epoch; an error reply's epoch is in
+        the raised error's ``evidence["epoch"]``."""
+        ...
+
     def publish(self, key: str, msg: Any) -> None: ...
 
 
@@ -62,12 +71,31 @@ class Executive:
             previous, self._policy = self._policy, name
         return previous
 
-    def _call(self, times: dict[str, float], service: str, key: str, req, rep, timeout_s):
+    def _call(
+        self,
+        st: EpisodeState,
+        times: dict[str, float],
+        service: str,
+        key: str,
+        req,
+        rep,
+        timeout_s,
+        epoch_of: str = "",
+    ):
+        """Call `key`, time it under `service`, check the replier's epoch under `epoch_of`
+        (default `service`); raises `EpisodeOver` when a service that must not restart did."""
         t0 = time.perf_counter()
         try:
-            return self.client.call(key, req, rep, timeout_s)
+            reply, epoch = self.client.call_with_epoch(key, req, rep, timeout_s)
+        except TorcError as exc:
+            stamp = exc.evidence.get("epoch")
+            if isinstance(stamp, str):
+                st.epochs.check(epoch_of or service, stamp)  # raises from within the except
+            raise
         finally:
             times[service] = times.get(service, 0.0) + time.perf_counter() - t0
+        st.epochs.check(epoch_of or service, epoch)
+        return reply
 
     # ------------------------------------------------------------------ episode
 
@@ -82,7 +110,7 @@ class Executive:
         t_start = time.perf_counter()
         to = self.config.timeouts
         try:
-            info = self.client.call(
+            info, sim_epoch = self.client.call_with_epoch(
                 self.keys.endpoint(K.SIM, K.SIM_RESET),
                 m.ResetRequest(scene=request.scene, seed=request.seed),
                 m.EpisodeInfo,
@@ -103,7 +131,8 @@ class Executive:
                 disturbances=0,
                 initial_state_hash="",
             )
-        state = EpisodeState(request=request, info=info)
+        state = EpisodeState(request=request, info=info, epochs=Epochs())
+        state.epochs.check(K.SIM, sim_epoch)  # the world of this episode is this sim's
         reason: EndReason = "pick_budget_spent"
         detail = f"{request.max_picks} picks made"
         while state.picks < request.max_picks:
@@ -151,6 +180,7 @@ class Executive:
         step, info = len(st.steps), st.info
         try:
             obs = self._call(
+                st,
                 times,
                 K.SIM,
                 keys.endpoint(K.SIM, K.SIM_OBSERVE),
@@ -159,6 +189,7 @@ class Executive:
                 to.observe_s,
             )
             scene = self._call(
+                st,
                 times,
                 K.PERCEPTION,
                 keys.endpoint(K.PERCEPTION, K.PERCEIVE),
@@ -169,6 +200,7 @@ class Executive:
                 to.perceive_s,
             )
             plan = self._call(
+                st,
                 times,
                 K.GRASP,
                 keys.endpoint(K.GRASP, K.GRASP_PLAN),
@@ -194,6 +226,7 @@ class Executive:
             grasps = plan.for_object(choice).grasps
             try:
                 pick = self._call(
+                    st,
                     times,
                     K.MOTION,
                     keys.endpoint(K.MOTION, K.MOTION_PICK),
@@ -217,7 +250,7 @@ class Executive:
         else:
             raise StepFailed(f"step {step}: no chosen object could be planned: {failures}")
         snapshot = self._snapshot(obs, scene, info, reply, step, policy)
-        result = self._execute(times, pick.segments, choice, step)
+        result = self._execute(st, times, pick.segments, choice, step)
         record = self._record(
             st,
             step,
@@ -253,20 +286,23 @@ class Executive:
         request = select_request(st, scene, plan, candidates, image())
         try:
             reply = self._call(
+                st,
                 times,
                 "policy",
                 self.keys.policy_select(policy),
                 request,
                 m.SelectReply,
                 self.config.timeouts.select_s,
+                epoch_of=K.policy_service(policy),
             )
         except TorcError as exc:
             raise StepFailed(f"policy {policy!r} did not choose: {exc}") from exc
         return reply
 
-    def _execute(self, times, segments, object_id: int, step: int) -> m.ExecutionResult:
+    def _execute(self, st, times, segments, object_id: int, step: int) -> m.ExecutionResult:
         try:
             return self._call(
+                st,
                 times,
                 K.SIM,
                 self.keys.endpoint(K.SIM, K.SIM_EXECUTE),
@@ -284,6 +320,7 @@ class Executive:
         info = st.info
         try:
             move = self._call(
+                st,
                 times,
                 K.MOTION,
                 self.keys.endpoint(K.MOTION, K.MOTION_MOVE),
@@ -299,7 +336,7 @@ class Executive:
             )
         except TorcError as exc:
             raise StepFailed(f"step {step}: no way back to the observe pose: {exc}") from exc
-        back = self._execute(times, [move.segment], 0, step)
+        back = self._execute(st, times, [move.segment], 0, step)
         if back.reason:
             raise StepFailed(f"step {step}: moving to the observe pose failed: {back.reason}")
         return back

@@ -12,7 +12,7 @@ from typing import Any
 
 from protocol import codec
 from protocol import keys as K
-from protocol.errors import ServiceUnavailable
+from protocol.errors import ServiceUnavailable, TorcError
 from services.common.service import Service
 from services.grasp.service import GraspService
 from services.motion.service import MotionService
@@ -40,19 +40,33 @@ class LocalCell:
             MotionService(),
             RandomPolicy(),
         ]
-        self._routes: dict[str, tuple[type, Any]] = {}
+        self._routes: dict[str, tuple[type, Any, Service]] = {}
         for service in self.services:
             for ep in service.endpoints():
-                self._routes[self.keys.endpoint(service.name, ep.name)] = (ep.request, ep.handler)
+                route = (ep.request, ep.handler, service)
+                self._routes[self.keys.endpoint(service.name, ep.name)] = route
         self.published: list[Any] = []
 
     def call(self, key: str, request: Any, reply_type: type, timeout_s: float) -> Any:
         """Encode, decode, handle, encode, decode: a bus call without the transport."""
+        return self.call_with_epoch(key, request, reply_type, timeout_s)[0]
+
+    def call_with_epoch(
+        self, key: str, request: Any, reply_type: type, timeout_s: float
+    ) -> tuple[Any, str]:
+        """`call`, with the serving service's epoch (fixed: these services never restart).
+
+        A raised `TorcError` carries the epoch in ``evidence["epoch"]``, as over the bus.
+        """
         if key not in self._routes:
             raise ServiceUnavailable(f"nothing serves {key} in this local cell", key=key)
-        request_type, handler = self._routes[key]
-        reply = handler(codec.decode(codec.encode(request), request_type))
-        return codec.decode(codec.encode(reply), reply_type)
+        request_type, handler, service = self._routes[key]
+        try:
+            reply = handler(codec.decode(codec.encode(request), request_type))
+        except TorcError as exc:
+            exc.evidence.setdefault("epoch", service.epoch)
+            raise
+        return codec.decode(codec.encode(reply), reply_type), service.epoch
 
     def publish(self, key: str, msg: Any) -> None:
         """Keep published messages (step events) for inspection."""

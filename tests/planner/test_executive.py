@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from protocol import messages as m
-from protocol.errors import PlanningFailed, ServiceUnavailable
+from protocol.errors import PlanningFailed, ServiceUnavailable, TorcError
 from services.planner.config import ExecutiveConfig
 from services.planner.executive import Executive
 from tests.protocol.samples import bin_spec, grasp, observation, segment, traj_segment
@@ -18,8 +18,9 @@ class ScriptedCell:
     """Test double: answers each service from scripts; records what was asked."""
 
     def __init__(
-        self, graspable_per_step, on_select=None, pick_fails=(), dropped=(), disturbs=None
-    ):
+        self, graspable_per_step, on_select=None, pick_fails=(), dropped=(), disturbs=None,
+        restart=None,
+    ):  # fmt: skip
         self.graspable_per_step = graspable_per_step  # list of sets of graspable ids
         self.on_select = on_select or (lambda req: req.candidates[0].object_id)
         self.pick_fails = set(pick_fails)
@@ -30,6 +31,21 @@ class ScriptedCell:
         self.in_bin: list[int] = []
         # expected object id (0 = the move back) -> ids that execution reports disturbed
         self.disturbs: dict[int, list[int]] = disturbs or {}
+        # every service answers from a fixed epoch; restart(key) -> True gives that key's
+        # service a new one just before it answers (a supervisor restart in between)
+        self.epochs: dict[str, str] = {}
+        self.restart = restart or (lambda key: False)
+
+    def call_with_epoch(self, key, request, reply_type, timeout_s):
+        service = "/".join(key.split("/")[2:-1])
+        if self.restart(key):
+            self.epochs[service] = f"{service}-restarted-{len(self.calls)}"
+        epoch = self.epochs.setdefault(service, f"{service}-first")
+        try:
+            return self.call(key, request, reply_type, timeout_s), epoch
+        except TorcError as exc:
+            exc.evidence.setdefault("epoch", epoch)
+            raise
 
     def disturbed_by(self, expected_id: int) -> list[int]:
         return list(self.disturbs.get(expected_id, []))
@@ -191,3 +207,57 @@ def test_disturbances_of_a_step_and_the_initial_state_reach_the_result():
     assert [s.disturbed_ids for s in result.steps] == [[3, 5], [4]]
     assert result.disturbances == 3
     assert result.initial_state_hash == "feedc0de12345678"
+
+
+def test_sim_restarted_mid_episode_ends_with_service_error_not_success():
+    """A sim reply from a new epoch after reset (a restart with a fresh scene) ends the
+    episode with service_error naming both epochs, even though the target got picked."""
+    executes = iter(range(100))
+    cell = ScriptedCell(
+        [{2}, {1}], restart=lambda key: key.endswith("/execute") and next(executes) == 2
+    )
+    _, result = run(cell)
+    assert not result.success and result.reason == "service_error"
+    assert "sim restarted during the episode (epoch sim-first -> sim-restarted-" in result.detail
+    assert result.picks == 1  # the step whose execution came from the new sim is not counted
+
+
+def test_perception_restart_ends_the_episode_and_a_grasp_restart_does_not():
+    """Perception's occlusion volume is episode state, so its restart ends the episode;
+    the grasp planner is stateless, so its restart is recorded and the episode succeeds."""
+    perceives = iter(range(100))
+    cell = ScriptedCell(
+        [{2}, {1}], restart=lambda key: key.endswith("/perceive") and next(perceives) == 1
+    )
+    _, result = run(cell)
+    assert result.reason == "service_error" and "perception restarted" in result.detail
+    plans = iter(range(100))
+    cell = ScriptedCell([{2}, {1}], restart=lambda key: key.endswith("/plan") and next(plans) == 1)
+    _, result = run(cell)
+    assert result.success and result.reason == "target_picked" and result.picks == 2
+    assert cell.epochs["grasp"].startswith("grasp-restarted-")
+
+
+def test_error_reply_from_a_restarted_sim_is_a_service_error():
+    """An error reply carries its epoch too: a refusal from a new sim is the restart."""
+    from protocol.errors import TrajectoryRejected
+
+    class Refusing(ScriptedCell):
+        def call(self, key, request, reply_type, timeout_s):
+            if key.endswith("/execute") and self.epochs.get("sim", "").startswith("sim-re"):
+                raise TrajectoryRejected("does not start at the measured state", rule="start")
+            return super().call(key, request, reply_type, timeout_s)
+
+    cell = Refusing([{2}, {1}], restart=lambda key: key.endswith("/execute"))
+    _, result = run(cell)
+    assert result.reason == "service_error" and "sim restarted" in result.detail
+    assert result.picks == 0
+
+
+def test_unchanged_epochs_are_recorded_and_the_episode_succeeds():
+    """With every service answering from its first epoch the episode succeeds as before."""
+    cell = ScriptedCell([{2}, {1}])
+    _, result = run(cell)
+    assert result.success and result.reason == "target_picked" and result.picks == 2
+    assert sorted(cell.epochs) == ["grasp", "motion", "perception", "policy/random", "sim"]
+    assert all(e.endswith("-first") for e in cell.epochs.values())

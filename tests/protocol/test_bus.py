@@ -144,3 +144,46 @@ def test_queryable_and_subscriber_work_again_after_router_restart():
     router.close()
     assert answered
     assert got.is_set()
+
+
+def test_replies_carry_the_server_epoch(router):
+    """A good reply returns the serving bus's epoch; an error reply carries it as evidence."""
+    server = Bus.connect(router.endpoint, "echo", epoch="a1b2c3d4e5f60718")
+    client = Bus.connect(router.endpoint, "client")
+    server.serve(KEY, m.ResetRequest, _handler)
+    server.declare_alive(K.Keys("t").alive("echo", "1"))
+    client.wait_alive(K.Keys("t").alive("echo", "1"), timeout_s=5)
+    reply, epoch = client.call_with_epoch(
+        KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5
+    )
+    assert isinstance(reply, m.EpisodeInfoRequest) and epoch == "a1b2c3d4e5f60718"
+    with pytest.raises(NotFound) as info:
+        client.call_with_epoch(KEY, m.ResetRequest(scene="missing", seed=0), m.HealthReply, 5)
+    assert info.value.evidence["epoch"] == "a1b2c3d4e5f60718"
+    client.close()
+    server.close()
+
+
+def test_a_restarted_server_on_the_same_key_answers_from_a_new_epoch(router):
+    """Two processes serving one key in turn (a crash and a restart) are told apart by
+    epoch, and a bus left to choose its own epoch gets a fresh 16-hex-digit one."""
+    keys = K.Keys("t")
+    client = Bus.connect(router.endpoint, "client")
+    epochs = []
+    for instance in ("1", "2"):
+        server = Bus.connect(router.endpoint, "echo")
+        server.serve(KEY, m.ResetRequest, _handler)
+        server.declare_alive(keys.alive("echo", instance))
+        client.wait_alive(keys.alive("echo", instance), timeout_s=5)
+        _, epoch = client.call_with_epoch(
+            KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5
+        )
+        assert epoch == server.epoch
+        epochs.append(epoch)
+        server.close()
+        deadline = time.monotonic() + 5
+        while client.alive(keys.alive_all()) and time.monotonic() < deadline:
+            time.sleep(0.05)  # the old queryable goes with its session's token
+    client.close()
+    assert epochs[0] != epochs[1]
+    assert all(len(e) == 16 and int(e, 16) >= 0 for e in epochs)
