@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup demo test lint bench-bus clean
+.PHONY: setup browser demo test lint bench-bus clean
 
 setup: $(STAMP)
 
@@ -27,7 +27,17 @@ lint: setup
 	$(BIN)/ruff format --check protocol services tests
 	$(BIN)/mypy
 
-test: lint
+# The console's browser tests drive Debian's chromium (Playwright cannot download one here).
+browser:
+	@command -v chromium >/dev/null || { \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+			echo "installing Debian's chromium for the console's browser tests"; \
+			apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; \
+		else \
+			echo "the console's browser tests need chromium: sudo apt-get install chromium"; exit 1; \
+		fi; }
+
+test: lint browser
 	$(BIN)/python -m pytest -q
 
 bench-bus: setup
