@@ -6,6 +6,9 @@ frame (x right, y up, looking along -z) is converted here and nowhere else.
 
 from __future__ import annotations
 
+import contextlib
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import mujoco
@@ -15,6 +18,28 @@ from protocol.errors import ConfigError
 from services.sim.world import CAMERA_NAME, HIDDEN_GROUP, object_body_name
 
 _MJ_TO_CV = np.diag([1.0, -1.0, -1.0])  # R_mjcam_cvcam
+
+
+@contextlib.contextmanager
+def _gl_released() -> Iterator[None]:
+    """Run the block, then leave no EGL context current on this thread.
+
+    mujoco.Renderer makes its EGL context current on the thread that renders (a request
+    handler) and leaves it there. A context current on one thread cannot be made current on
+    another (EGL_BAD_ACCESS), so freeing the renderer later from the main thread, as its
+    `__del__` at process exit does, failed with a traceback in every sim log.
+    """
+    try:
+        yield
+    finally:
+        if os.environ.get("MUJOCO_GL") == "egl":
+            from mujoco import egl
+
+            if egl.EGL_DISPLAY is not None:
+                E = egl.EGL
+                E.eglMakeCurrent(
+                    egl.EGL_DISPLAY, E.EGL_NO_SURFACE, E.EGL_NO_SURFACE, E.EGL_NO_CONTEXT
+                )
 
 
 @dataclass(frozen=True)
@@ -68,7 +93,8 @@ class Camera:
             )
         self.width, self.height = width, height
         self.K = intrinsics(float(model.cam_fovy[self._cam_id]), width, height)
-        self._renderer = mujoco.Renderer(model, height=height, width=width)
+        with _gl_released():
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
         self._option = mujoco.MjvOption()
         self._option.geomgroup[HIDDEN_GROUP] = 0
         body_to_object = np.zeros(model.nbody, np.int32)
@@ -87,20 +113,22 @@ class Camera:
     def render(self, data: mujoco.MjData) -> Frame:
         """Render RGB, depth and segmentation of the current state (about 0.1 s on CPU)."""
         r = self._renderer
-        r.update_scene(data, camera=self._cam_id, scene_option=self._option)
-        rgb = r.render().copy()
-        r.enable_depth_rendering()
-        depth = r.render().astype(np.float32)
-        r.disable_depth_rendering()
-        segmentation = self._segmentation()
+        with _gl_released():
+            r.update_scene(data, camera=self._cam_id, scene_option=self._option)
+            rgb = r.render().copy()
+            r.enable_depth_rendering()
+            depth = r.render().astype(np.float32)
+            r.disable_depth_rendering()
+            segmentation = self._segmentation()
         return Frame(
             rgb, depth, segmentation, self.K.copy(), self.T_world_camera(data), float(data.time)
         )
 
     def segmentation(self, data: mujoco.MjData) -> np.ndarray:
         """Object id per pixel (H, W) of the current state, 0 = no object; one render."""
-        self._renderer.update_scene(data, camera=self._cam_id, scene_option=self._option)
-        return self._segmentation()
+        with _gl_released():
+            self._renderer.update_scene(data, camera=self._cam_id, scene_option=self._option)
+            return self._segmentation()
 
     def _segmentation(self) -> np.ndarray:
         r = self._renderer
@@ -111,5 +139,6 @@ class Camera:
         return self._geom_to_object[geom_ids]  # index -1 hits the appended 0
 
     def close(self) -> None:
-        """Release the GL context."""
-        self._renderer.close()
+        """Release the GL context (from any thread)."""
+        with _gl_released():
+            self._renderer.close()

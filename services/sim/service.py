@@ -108,8 +108,13 @@ class SimService(Service):
         self.scene: Scene = load_scene(path)
         self._scene_name = name
         c = self.config
+        if getattr(self, "sim", None) is not None:  # not on the first load
+            self.sim.close()
         self.sim = Simulator(self.scene, self.robot, c.width_px, c.height_px, c.sleep)
         self._start(seed)
+
+    def close(self) -> None:
+        self.sim.close()
 
     def _start(self, seed: int) -> None:
         """Initial state of episode `seed`; observations count from here for their noise."""

@@ -258,6 +258,12 @@ class Simulator:
             self._camera = Camera(self.model, [o.id for o in self.scene.objects], *self._size)
         return self._camera.render(self.data)
 
+    def close(self) -> None:
+        """Free the renderer, if one was made (from any thread)."""
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+
     # --- physics queries ---------------------------------------------------------------
     def objects_between_fingers(self) -> set[int]:
         """Objects in contact with both the left and the right finger."""

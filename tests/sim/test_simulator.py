@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 from pathlib import Path
 
 import mujoco
@@ -250,3 +251,23 @@ def test_demo_target_needs_two_removals(robot) -> None:
     sides = {3, 4}  # left_tea_box, right_tea_box
     cleared = dataclasses.replace(demo, objects=tuple(o for o in demo.objects if o.id not in sides))
     assert _top_down_pick(Simulator(cleared, robot), robot, 0.0) == target
+
+
+def test_a_renderer_used_by_a_handler_thread_is_freed_by_the_main_thread(robot) -> None:
+    """The sim renders on its request-handler thread and is freed on the main thread at exit;
+    freeing used to fail there with EGL_BAD_ACCESS (the context stayed bound to the handler).
+    Freed, it renders again from yet another thread with a new renderer."""
+    sim = Simulator(load_scene(DEMO), robot, 160, 120)
+    sim.reset(OBSERVE_Q)
+    frames = []
+    worker = threading.Thread(target=lambda: frames.append(sim.render()))
+    worker.start()
+    worker.join()
+    assert frames[0].rgb.shape == (120, 160, 3)
+    sim.close()  # raised EGLError(EGL_BAD_ACCESS) before
+    again = []
+    worker = threading.Thread(target=lambda: again.append(sim.render()))
+    worker.start()
+    worker.join()
+    assert np.array_equal(again[0].segmentation, frames[0].segmentation)
+    sim.close()
