@@ -146,6 +146,37 @@ def _worst(values: np.ndarray, limits: np.ndarray, rule: str, unit: str, segment
         )
 
 
+# What one execute request may ask for: enough for any pick (a few seconds per motion, a
+# few hundred samples), small enough that a wrong or hostile request cannot hold the arm
+# (and the sim's worker) for minutes.
+MAX_SAMPLES = 10_000  # per segment
+MAX_SEGMENT_S = 60.0  # per segment [s]
+MAX_SEGMENTS = 16  # per request
+MAX_REQUEST_S = 120.0  # all segments of one request [s]
+
+
+def check_request_size(durations_s: list[float]) -> None:
+    """Refuse a request of more than `MAX_SEGMENTS` segments or `MAX_REQUEST_S` in all.
+
+    Args:
+        durations_s: each segment's last sample time [s].
+
+    Raises:
+        TrajectoryRejected: rule "size" or "duration".
+    """
+    if len(durations_s) > MAX_SEGMENTS:
+        raise TrajectoryRejected(
+            f"{len(durations_s)} segments in one request; at most {MAX_SEGMENTS}",
+            rule="size", segments=len(durations_s), limit=MAX_SEGMENTS,
+        )  # fmt: skip
+    total = float(sum(durations_s))
+    if not total <= MAX_REQUEST_S:
+        raise TrajectoryRejected(
+            f"the segments last {total:.1f} s together; at most {MAX_REQUEST_S:.0f} s",
+            rule="duration", value=total, limit=MAX_REQUEST_S,
+        )  # fmt: skip
+
+
 def check_trajectory(
     times_s: np.ndarray,
     q_rad: np.ndarray,
@@ -168,8 +199,9 @@ def check_trajectory(
         The spline to follow, or None for a single sample (hold still, nothing to follow).
 
     Raises:
-        TrajectoryRejected: which rule failed (`rule` in its evidence: "shape", "finite",
-            "times", "start", "position", "velocity", "acceleration" or "jerk").
+        TrajectoryRejected: which rule failed (`rule` in its evidence: "shape", "size",
+            "finite", "times", "duration", "start", "position", "velocity", "acceleration"
+            or "jerk").
     """
     times = np.asarray(times_s, float)
     q = np.asarray(q_rad, float)
@@ -179,6 +211,11 @@ def check_trajectory(
             rule="shape",
             segment=segment,
         )
+    if times.size > MAX_SAMPLES:
+        raise TrajectoryRejected(
+            f"{times.size} samples in one segment; at most {MAX_SAMPLES}",
+            rule="size", value=int(times.size), limit=MAX_SAMPLES, segment=segment,
+        )  # fmt: skip
     if not (np.all(np.isfinite(times)) and np.all(np.isfinite(q))):
         raise TrajectoryRejected(
             "times_s and q_rad must be finite (no NaN or inf)", rule="finite", segment=segment
@@ -190,6 +227,11 @@ def check_trajectory(
             first_s=float(times[0]),
             segment=segment,
         )
+    if times[-1] > MAX_SEGMENT_S:
+        raise TrajectoryRejected(
+            f"the segment lasts {times[-1]:.1f} s; at most {MAX_SEGMENT_S:.0f} s",
+            rule="duration", value=float(times[-1]), limit=MAX_SEGMENT_S, segment=segment,
+        )  # fmt: skip
     gap = np.abs(q[0] - np.asarray(q_measured_rad, float))
     if np.max(gap) > start_tolerance_rad:
         j = int(np.argmax(gap))

@@ -12,6 +12,7 @@ import numpy as np
 
 from protocol import keys as K
 from protocol import messages as m
+from protocol.deadlines import deadline
 from protocol.errors import ConfigError, InvalidRequest, NotFound
 from services.common.service import Endpoint, Service
 from services.robot import load_robot
@@ -108,8 +109,9 @@ class SimService(Service):
         self.scene: Scene = load_scene(path)
         self._scene_name = name
         c = self.config
-        if getattr(self, "sim", None) is not None:  # not on the first load
-            self.sim.close()
+        previous = self.__dict__.get("sim")  # none on the first load
+        if previous is not None:
+            previous.close()
         self.sim = Simulator(self.scene, self.robot, c.width_px, c.height_px, c.sleep)
         self._start(seed)
 
@@ -211,7 +213,7 @@ class SimService(Service):
         ]
         before = self.sim.object_poses()
         in_bin_before, _ = self.sim.classify_objects()
-        out = self.sim.execute(segments)
+        out = self.sim.execute(segments, deadline())  # the caller's, from the bus
         held = out.grasped_after_close if out.grasped_after_close is not None else 0
         picked = {request.expected_object_id, held, out.held_object_id or 0}
         disturbed = disturbed_objects(

@@ -23,6 +23,7 @@ impedance absorbs, as on the real arm.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -33,7 +34,7 @@ from scipy.interpolate import CubicSpline
 
 from protocol.errors import InvalidRequest
 from services.robot.model import RobotModel
-from services.robot.trajectory import JointLimits, check_trajectory
+from services.robot.trajectory import JointLimits, check_request_size, check_trajectory
 from services.sim.camera import Camera, Frame
 from services.sim.scene import Pose, Scene
 from services.sim.world import (
@@ -329,14 +330,22 @@ class Simulator:
         return forces[0], forces[1]
 
     # --- execution ---------------------------------------------------------------------
-    def execute(self, segments: Sequence[TrajectorySegment]) -> ExecutionOutcome:
+    def execute(
+        self, segments: Sequence[TrajectorySegment], deadline: float = float("inf")
+    ) -> ExecutionOutcome:
         """Run `segments` in order on the physics; stop at the first one that fails.
 
+        Args:
+            segments: the trajectories.
+            deadline: `time.monotonic()` after which the caller no longer waits; the arm
+                stops where it is and the outcome's reason says so.
+
         Raises:
-            TrajectoryRejected: a segment breaks a limit, is not finite, or does not start
-                at the measured joints (segment 0) or at the previous segment's end; raised
-                before any physics step, so nothing moves.
+            TrajectoryRejected: a segment breaks a limit, is not finite, is too long, or does
+                not start at the measured joints (segment 0) or at the previous segment's
+                end; raised before any physics step, so nothing moves.
         """
+        check_request_size([float(s.times_s[-1]) if len(s.times_s) else 0.0 for s in segments])
         splines, q_start = [], self.arm_q()
         for k, seg in enumerate(segments):
             splines.append(
@@ -357,7 +366,7 @@ class Simulator:
                 )
                 break
             if spline is not None:
-                reason, err = self._track(spline, dt)
+                reason, err = self._track(spline, dt, deadline)
                 err_max = max(err_max, err)
                 if reason:
                     reason = f"segment {k}: {reason}"
@@ -382,9 +391,9 @@ class Simulator:
             start_offset_max_rad=offset_max,
         )
 
-    def _track(self, spline: CubicSpline, dt: float) -> tuple[str, float]:
+    def _track(self, spline: CubicSpline, dt: float, deadline: float) -> tuple[str, float]:
         """Servo along `spline` (q(t) [rad] from t = 0) at the physics rate; returns
-        (abort reason, max error).
+        (abort reason, max error). Stops where it is once `time.monotonic()` > `deadline`.
 
         The servo target leads the spline by (kv / kp) * its derivative, which cancels the
         servo's damping lag: the arm sees a PD law with velocity feedforward, like the real
@@ -406,6 +415,9 @@ class Simulator:
                     f"could not track: joint error {err:.3f} rad at t={self.data.time - t0:.2f} s"
                 ), err_max
             if i % 10 == 9:
+                if time.monotonic() > deadline:
+                    self.data.ctrl[:7] = self.arm_q()
+                    return "stopped: the caller's deadline passed", err_max
                 world_n, self_n = self._arm_contact_n()
                 if world_n + self_n > ARM_CONTACT_LIMIT_N:
                     self.data.ctrl[:7] = self.arm_q()

@@ -3,12 +3,15 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
 from protocol.errors import TrajectoryRejected
 from services.motion.timing import TimingConfig, time_parameterize
 from services.robot.model import load_robot
+from services.robot.trajectory import MAX_REQUEST_S, MAX_SAMPLES, MAX_SEGMENT_S, MAX_SEGMENTS
 from services.sim.scene import BinSpec, BoxShape, ObjectSpec, Pose, Scene, TableSpec, TargetSpec
 from services.sim.simulator import START_TOLERANCE_RAD, Simulator, TrajectorySegment
 
@@ -99,3 +102,30 @@ def test_a_later_segment_off_the_arm_stops_with_a_reason(robot, sim, monkeypatch
     out = sim.execute([first, second])
     assert not out.ok and out.segments_done == 1
     assert out.reason.startswith("segment 1:") and "not blended" in out.reason
+
+
+def test_a_too_long_or_too_big_request_is_refused_and_nothing_moves(sim):
+    """A segment of more than MAX_SEGMENT_S or MAX_SAMPLES, or a request of more than
+    MAX_SEGMENTS segments or MAX_REQUEST_S in all, is refused before anything moves."""
+    q0 = sim.arm_q()
+
+    def hold(duration_s: float, n: int = 50) -> TrajectorySegment:
+        return TrajectorySegment(np.linspace(0.0, duration_s, n), np.tile(q0, (n, 1)))
+
+    assert _refused(sim, [hold(MAX_SEGMENT_S + 1.0)]) == "duration"
+    assert _refused(sim, [hold(1.0, MAX_SAMPLES + 1)]) == "size"
+    assert _refused(sim, [hold(1.0)] * (MAX_SEGMENTS + 1)) == "size"
+    assert _refused(sim, [hold(MAX_REQUEST_S / 3 + 1.0)] * 3) == "duration"
+
+
+def test_execution_stops_where_it_is_once_the_callers_deadline_passes(robot, sim):
+    """A 0.6 rad move with a deadline already past stops within the first 10 physics steps,
+    holding the arm there, and says why."""
+    q0 = sim.arm_q()
+    seg = _timed(robot, q0, q0 + np.array([0.6, -0.2, 0.3, 0.3, -0.4, 0.2, 0.5]))
+    t0 = sim.data.time
+    out = sim.execute([seg], deadline=time.monotonic() - 1.0)
+    assert not out.ok and out.segments_done == 0
+    assert out.reason == "segment 0: stopped: the caller's deadline passed"
+    assert sim.data.time - t0 <= 10 * sim.model.opt.timestep + 1e-9
+    assert np.max(np.abs(out.final_q_rad - q0)) < 0.01
