@@ -26,7 +26,13 @@ from services.bench.paired import (
     compare_all,
     comparison_rows,
 )
-from services.bench.plots import plot_compute_time, plot_drop_rate, plot_picks, plot_success_rate
+from services.bench.plots import (
+    plot_compute_time,
+    plot_drop_rate,
+    plot_picks,
+    plot_picks_over_oracle,
+    plot_success_rate,
+)
 from services.bench.records import EpisodeRecord, load_records
 from services.bench.stats import (
     COLUMNS,
@@ -46,18 +52,24 @@ from services.bench.stats import (
 from services.bench.vlm_usage import VLM_COLUMNS, VLM_NOTE, vlm_rows, vlm_summaries
 
 CAPTIONS = {
-    "success": "Success rate per policy with scene-bootstrap 95 % intervals; the dashed line "
-    "is ORACLE.",
-    "picks": "Picks per successful episode (box: quartiles, whiskers: 1.5 IQR).",
-    "compute": "Computation time per episode (perception, grasp, policy, motion) [s].",
+    "success": "Success rate per policy with scene-bootstrap 95 % intervals. The hatched bar "
+    "right of the divider is ORACLE, a privileged bound; the dash-dotted line, when HUMAN "
+    "episodes exist, is the human experts' rate.",
+    "picks": "Picks per successful episode: violin, median (bar) and every episode (dot).",
+    "compute": "Computation time per episode (perception, grasp, policy, motion) [s]. It is "
+    "wall-clock time, so machine load (parallel cells, other jobs) inflates it.",
     "drops": "Share of episodes in which a non-target object fell off the table, with "
-    "scene-bootstrap 95 % intervals.",
+    "scene-bootstrap 95 % intervals; ORACLE hatched, HUMAN (if any) the dash-dotted line.",
+    "excess": "Mean picks over ORACLE's per scene (successful episodes), scenes ordered by "
+    "ORACLE's pick count (in brackets); 0 is ORACLE.",
 }
 CSS = (
     "body{font-family:sans-serif;max-width:72em;margin:2em auto;padding:0 1em}"
     "table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:.3em .6em}"
     "th{background:#f0f0f0}td{text-align:right}td:first-child{text-align:left}"
-    "tr.reference{background:#f6f6f6;font-style:italic}figure{display:inline-block;margin:1em}"
+    "tr.reference{background:#f6f6f6;font-style:italic}"
+    ".figures{display:flex;flex-wrap:wrap;gap:1em}figure{flex:1 1 30em;margin:0}"
+    "figure img{max-width:100%;height:auto}figcaption{font-size:.9em}"
 )
 
 
@@ -114,7 +126,7 @@ def write_report(
     resamples: int = RESAMPLES,
     seed: int = SEED,
 ) -> Path:
-    """Write the four plots and `report.html` into `out_dir`.
+    """Write the five plots and `report.html` into `out_dir`.
 
     Args:
         records: the episodes of one run.
@@ -149,6 +161,7 @@ def write_report(
         _html_table(COLUMNS, summary_rows(summaries), oracle),
         f"<p>{esc(INTERVAL_NOTE)}</p>",
         f"<p>Picks are counted over successful episodes only. {esc(ORACLE_NOTE)}</p>",
+        *_figures_section(records, summaries, out_dir),
         "<h2>Drops and disturbances</h2>",
         _html_table(HARM_COLUMNS, harm_rows(summaries), oracle),
         "<p>A drop is a non-target object that fell off the table; a disturbance is a (step, "
@@ -175,18 +188,6 @@ def write_report(
         "<p>Mean wall time per step; sim renders and plays the motion back (execution), "
         "the others are computation.</p>",
         *_vlm_section(records),
-        "<h2>Figures</h2>",
-    ]
-    figures = [
-        (plot_success_rate(summaries, out_dir), CAPTIONS["success"]),
-        (plot_picks(records, out_dir), CAPTIONS["picks"]),
-        (plot_compute_time(records, out_dir), CAPTIONS["compute"]),
-        (plot_drop_rate(summaries, out_dir), CAPTIONS["drops"]),
-    ]
-    parts += [
-        f"<figure><img src='{esc(path.name)}' alt='{esc(caption)}'>"
-        f"<figcaption>{esc(caption)}</figcaption></figure>"
-        for path, caption in figures
     ]
     parts += [
         "<h2>Per scene</h2>",
@@ -201,6 +202,35 @@ def write_report(
     path = out_dir / "report.html"
     path.write_text("\n".join([*parts, "</body></html>\n"]), encoding="utf-8")
     return path
+
+
+def _figures_section(
+    records: Sequence[EpisodeRecord], summaries: Sequence[PolicySummary], out_dir: Path
+) -> list[str]:
+    """The plots, written into `out_dir`, in the paper's pairs side by side."""
+    rows = [
+        ("Fig. 9: success and picks", [
+            (plot_success_rate(summaries, out_dir), CAPTIONS["success"]),
+            (plot_picks(records, out_dir), CAPTIONS["picks"]),
+        ]),
+        ("Fig. 10: computation time and drops", [
+            (plot_compute_time(records, out_dir), CAPTIONS["compute"]),
+            (plot_drop_rate(summaries, out_dir), CAPTIONS["drops"]),
+        ]),
+        ("Picks over ORACLE per scene", [
+            (plot_picks_over_oracle(records, out_dir), CAPTIONS["excess"]),
+        ]),
+    ]  # fmt: skip
+    out = ["<h2>Figures</h2>"]
+    for heading, figures in rows:
+        out.append(f"<h3>{html.escape(heading)}</h3><div class='figures'>")
+        out += [
+            f"<figure><img src='{html.escape(path.name)}' alt='{html.escape(caption)}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            for path, caption in figures
+        ]
+        out.append("</div>")
+    return out
 
 
 def _comparison_section(comparisons: Sequence[PairedComparison]) -> list[str]:
@@ -245,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     """Report on RUN_DIR/episodes.jsonl; 2 if it is missing, empty or malformed."""
     parser = argparse.ArgumentParser(
         prog="python -m services.bench.report",
-        description="Turn a benchmark run's episodes.jsonl into summary tables, four PNG "
+        description="Turn a benchmark run's episodes.jsonl into summary tables, five PNG "
         "plots and report.html, all written into the run folder.",
     )
     parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="folder with episodes.jsonl")

@@ -20,7 +20,13 @@ from services.bench.stats import (
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-PLOT_NAMES = ("success_rate.png", "picks.png", "compute_time.png", "drop_rate.png")
+PLOT_NAMES = (
+    "success_rate.png",
+    "picks.png",
+    "compute_time.png",
+    "drop_rate.png",
+    "picks_over_oracle.png",
+)
 V1_LINES = Path(__file__).parent / "data" / "episodes_v1.jsonl"  # two lines of a real /1 run
 
 
@@ -147,7 +153,9 @@ def test_markdown_table_rows_and_oracle_label() -> None:
 
 
 def test_write_report_writes_page_and_plots(tmp_path: Path) -> None:
-    """report.html and four PNGs land in out_dir; the page names every policy and scene."""
+    """report.html and five PNGs land in out_dir; the page names every policy and scene and
+    sets the figures side by side in the paper's pairs (Fig. 9: success and picks, Fig. 10:
+    computation time and drops)."""
     records = [*_run(), _record("greedy", "<b>", trial=0)]
     out_dir = tmp_path / "report"
     page = write_report(records, out_dir, title="run <1>", notes=["seed & co"])
@@ -169,6 +177,15 @@ def test_write_report_writes_page_and_plots(tmp_path: Path) -> None:
     assert "<h2>Paired comparisons</h2>" in text and "McNemar" in text
     assert "<td>random vs greedy</td>" in text
     assert '<tr class="reference"><td>oracle (reference bound) vs greedy</td>' in text
+    rows = text.split("<h3>")[1:]
+    assert [r.split("</h3>")[0] for r in rows] == [
+        "Fig. 9: success and picks",
+        "Fig. 10: computation time and drops",
+        "Picks over ORACLE per scene",
+    ]
+    assert rows[0].index("success_rate.png") < rows[0].index("picks.png") < len(rows[0])
+    assert "compute_time.png" in rows[1] and "drop_rate.png" in rows[1]
+    assert "machine load" in rows[1] and "display:flex" in text
 
 
 def test_report_with_oracle_only_or_no_success(tmp_path: Path) -> None:
