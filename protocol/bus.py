@@ -10,6 +10,18 @@ digits). `serve` sends it with every reply, as the Zenoh attachment of a good re
 as `evidence["epoch"]` of an error reply (Zenoh's error replies carry no attachment), so
 no message type changes. `call_with_epoch` hands it to the caller, who can tell a
 restarted service (a new epoch) from the one it talked to before.
+
+Deadlines: every query carries its caller's time budget [s] as its Zenoh attachment (ASCII,
+e.g. ``b"19.873"``), so no message type changes and no clocks need to agree across hosts.
+A serving bus counts it from the query's arrival: work whose deadline has passed before a
+worker takes it is refused with `RequestTimeout`, and a handler reads its own deadline with
+`protocol.deadlines.deadline()` (the sim stops executing a trajectory when it passes).
+Health is served by a control-plane worker of its own, so it answers while a long request
+runs.
+
+Taps: `Bus.tapped` hands every call and publication one thread makes to a callback as an
+`Exchange` (the bytes as they went over the wire, with their times); the executive records
+episodes this way (`services.planner.recorder`).
 """
 
 from __future__ import annotations
@@ -20,13 +32,14 @@ import queue
 import secrets
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import zenoh
 
 from protocol import codec
+from protocol.deadlines import deadline, handling
 from protocol.errors import (
     ERROR_CLASSES,
     DecodeError,
@@ -35,6 +48,7 @@ from protocol.errors import (
     TorcError,
 )
 from protocol.messages.common import ErrorReply
+from protocol.secure import secure_client_config
 
 log = logging.getLogger(__name__)
 Req = TypeVar("Req")
@@ -44,6 +58,18 @@ BLOCK = zenoh.CongestionControl.BLOCK
 DATA = zenoh.Priority.DATA
 RELIABLE: dict[str, Any] = {"congestion_control": BLOCK, "priority": DATA}
 EPOCH = "epoch"  # the evidence key of the server's epoch in an error reply
+ROUTE_RETRY_S = 0.25  # a call to a key that lost its route asks again this often [s]
+
+
+def _budget_s(attachment: Any) -> float:
+    """The caller's budget [s] from a query's attachment; inf when absent or unreadable."""
+    if attachment is None:
+        return float("inf")
+    try:
+        budget = float(attachment.to_bytes().decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        return float("inf")
+    return budget if budget == budget and budget >= 0 else float("inf")
 
 
 def new_epoch() -> str:
@@ -102,6 +128,15 @@ def _plain(value: Any) -> Any:
     return repr(value)
 
 
+def _error_type(raw: bytes) -> str:
+    """The ErrorReply type name when `raw` is one; "" for Zenoh's own error texts."""
+    try:
+        codec.decode(raw, ErrorReply)
+    except DecodeError:
+        return ""
+    return ErrorReply.TYPE_NAME  # type: ignore[attr-defined]
+
+
 def raise_error_reply(reply: ErrorReply) -> None:
     """Raise the torc error that `reply` describes."""
     cls = ERROR_CLASSES.get(reply.code, TorcError)
@@ -112,12 +147,42 @@ def raise_error_reply(reply: ErrorReply) -> None:
     raise cls(reply.message, **evidence)
 
 
+@dataclass(frozen=True)
+class Exchange:
+    """One call (request and reply) or one publication, as the bytes went over the wire.
+
+    Attributes:
+        kind: a call (a request and its reply) or a publication (one message).
+        key: the key called or published on.
+        request_type: type name of the request or published message.
+        request: its msgpack bytes as sent.
+        sent_ns: when it was sent [ns since the Unix epoch].
+        reply_type: type name of the reply ("torc.ErrorReply" for an error reply); "" for a
+            publication or a call that got no torc reply (timeout, nothing serving).
+        reply: the reply's msgpack bytes as received (empty when none).
+        replied_ns: when the reply came or the call gave up [ns since the Unix epoch].
+    """
+
+    kind: Literal["call", "publication"]
+    key: str
+    request_type: str
+    request: bytes
+    sent_ns: int
+    reply_type: str = ""
+    reply: bytes = b""
+    replied_ns: int = 0
+
+
+Tap = Callable[[Exchange], None]
+
+
 @dataclass
 class _Served:
     key: str
     request_type: type
     handler: Callable[[Any], Any]
     queryable: Any
+    control: bool = False
 
 
 class Bus:
@@ -144,44 +209,74 @@ class Bus:
         self._subscribers: list[Any] = []
         self._tokens: list[Any] = []
         self._queries: queue.Queue = queue.Queue()
+        self._control: queue.Queue = queue.Queue()  # control-plane queries (health)
+        self._answered: set[str] = set()  # keys that have replied on this bus
         self._closed = threading.Event()
+        self._tap = threading.local()  # .fn: the tap of the thread that set one (`tapped`)
         self._workers = [
             threading.Thread(target=self._work, name=f"{service}-worker-{i}", daemon=True)
             for i in range(workers)
         ]
+        self._workers.append(
+            threading.Thread(
+                target=self._work, args=(self._control,), name=f"{service}-control", daemon=True
+            )
+        )
         for w in self._workers:
             w.start()
 
     @classmethod
     def connect(
-        cls, endpoint: str, service: str = "client", workers: int = 1, epoch: str = ""
+        cls,
+        endpoint: str,
+        service: str = "client",
+        workers: int = 1,
+        epoch: str = "",
+        secure: str | None = None,
     ) -> Bus:
-        """Open a client session to the router at `endpoint` (``tcp/HOST:PORT``)."""
-        session = open_session(client_config(endpoint), f"{service} client")
+        """Open a client session to the router at `endpoint` (``tcp/HOST:PORT``).
+
+        `secure`: a host folder of ``torc secure init``; the session then goes over mutual
+        TLS and logs in with the role of `service` (`protocol.secure.role_of`).
+        """
+        cfg = client_config(endpoint) if secure is None else secure_client_config(
+            endpoint, secure, service
+        )  # fmt: skip
+        session = open_session(cfg, f"{service} client")
         return cls(session, service, workers, epoch)
 
     # ------------------------------------------------------------ serving
 
-    def serve(self, key: str, request_type: type[Req], handler: Callable[[Req], Any]) -> None:
+    def serve(
+        self,
+        key: str,
+        request_type: type[Req],
+        handler: Callable[[Req], Any],
+        control: bool = False,
+    ) -> None:
         """Answer queries on `key`: decode `request_type`, call `handler`, reply its result.
 
         A decode failure or an exception in the handler becomes an `ErrorReply`; the bus
-        keeps serving. Every reply carries this bus's epoch.
+        keeps serving. Every reply carries this bus's epoch. `control` handlers (quick ones,
+        like health) run on the control-plane worker, never queued behind long requests.
         """
-        served = _Served(key, request_type, handler, None)
+        served = _Served(key, request_type, handler, None, control)
+        todo = self._control if control else self._queries
         served.queryable = self.session.declare_queryable(
-            key, lambda q: self._queries.put((served, q)), complete=True
+            key, lambda q: todo.put((served, q, time.monotonic())), complete=True
         )
         self._served.append(served)
 
-    def _work(self) -> None:
+    def _work(self, todo: queue.Queue | None = None) -> None:
+        todo = self._queries if todo is None else todo
         while not self._closed.is_set():
             try:
-                served, query = self._queries.get(timeout=0.2)
+                served, query, arrived = todo.get(timeout=0.2)
             except queue.Empty:
                 continue
             try:
-                self._answer(served, query)
+                with handling(arrived + _budget_s(query.attachment)):
+                    self._answer(served, query)
             finally:
                 query.drop()  # sends the final-reply marker now, not at garbage collection
 
@@ -191,6 +286,13 @@ class Bus:
             if payload is None:
                 raise DecodeError("query carries no payload", field="<root>")
             request: Any = codec.decode(payload.to_bytes(), served.request_type)
+            late_s = time.monotonic() - deadline()
+            if late_s > 0:
+                raise RequestTimeout(
+                    f"{served.key}: the caller's deadline passed {late_s:.1f} s before a worker "
+                    "took the request; not started",
+                    key=served.key,
+                )
             reply = served.handler(request)
             # QoS follows the query (RELIABLE); the attachment names this process's start
             query.reply(served.key, codec.encode(reply), attachment=self.epoch.encode())
@@ -220,28 +322,34 @@ class Bus:
 
         An error reply's epoch is in the raised error's ``evidence["epoch"]``.
 
+        A key that answered before on this bus and now has no route (the link to its host
+        is down, or its process is restarting) is asked again every `ROUTE_RETRY_S` until
+        `timeout_s` is spent; no process received the request meanwhile, so resending it is
+        safe. A key that never answered fails at once: nothing was started to serve it.
+
         Raises:
-            ServiceUnavailable: nothing serves `key` (not started or crashed).
+            ServiceUnavailable: nothing serves `key` (not started), or the link to it was
+                lost and did not come back within `timeout_s`.
             RequestTimeout: no reply within `timeout_s` [s].
             TorcError: the service answered with an error reply (its own class).
         """
+        payload = codec.encode(request)
+        tap: Tap | None = getattr(self._tap, "fn", None)
+        sent_ns = time.time_ns() if tap is not None else 0
         start = time.perf_counter()
-        replies = self.session.get(
-            key,
-            payload=codec.encode(request),
-            timeout=timeout_s,
-            target=zenoh.QueryTarget.BEST_MATCHING,
-            congestion_control=BLOCK,
-            priority=DATA,
-        )
-        for reply in replies:
-            if reply.ok is not None:
-                stamp = reply.ok.attachment
-                epoch = stamp.to_bytes().decode("ascii", "replace") if stamp else ""
-                return codec.decode(reply.ok.payload.to_bytes(), reply_type), epoch
-            if reply.err is None:
-                continue
-            raw = reply.err.payload.to_bytes()
+        ok, raw, stamp, no_route_s = self._get_waiting_for_route(key, payload, timeout_s)
+        if ok or raw:
+            self._answered.add(key)
+        if tap is not None:
+            name = getattr(reply_type, "TYPE_NAME", "") if ok else _error_type(raw)
+            self._tell(tap, Exchange(
+                "call", key, type(request).TYPE_NAME, payload, sent_ns,
+                name, raw if name else b"", time.time_ns(),
+            ))  # fmt: skip
+        if ok:
+            epoch = stamp.decode("ascii", "replace") if stamp else ""
+            return codec.decode(raw, reply_type), epoch
+        if raw:
             try:
                 err = codec.decode(raw, ErrorReply)
             except DecodeError:
@@ -254,6 +362,13 @@ class Bus:
                 raise TorcError(f"error from {key}: {text}", key=key) from None
             raise_error_reply(err)
         elapsed = time.perf_counter() - start
+        if no_route_s > 0.0:
+            raise ServiceUnavailable(
+                f"lost the link to {key}: it answered before, and had no route for the last "
+                f"{no_route_s:.1f} s (the network to its host is down, or its process stopped)",
+                key=key,
+                elapsed_s=round(elapsed, 3),
+            )
         if elapsed >= 0.9 * timeout_s:
             raise RequestTimeout(
                 f"no reply on {key} within {timeout_s:.1f} s", key=key, elapsed_s=round(elapsed, 3)
@@ -264,11 +379,85 @@ class Bus:
             elapsed_s=round(elapsed, 3),
         )
 
+    def _get_waiting_for_route(
+        self, key: str, payload: bytes, timeout_s: float
+    ) -> tuple[bool, bytes, bytes, float]:
+        """`_get`, asking again while a key that answered before has no route (see
+        `call_with_epoch`); also returns for how long it had none at the end [s] (0 when a
+        reply came, the query went out and timed out, or the key never answered)."""
+        start = time.perf_counter()
+        ok, raw, stamp = self._get(key, payload, timeout_s)
+        if ok or raw or key not in self._answered:
+            return ok, raw, stamp, 0.0
+        lost = time.perf_counter()
+        log.warning("no route to %s, which answered before: waiting up to %.1f s", key, timeout_s)
+        while (left := start + timeout_s - time.perf_counter()) > ROUTE_RETRY_S:
+            time.sleep(ROUTE_RETRY_S)
+            asked = time.perf_counter()
+            ok, raw, stamp = self._get(key, payload, left - ROUTE_RETRY_S)
+            if ok or raw or time.perf_counter() - asked > ROUTE_RETRY_S:  # routed again
+                log.warning("%s has a route again after %.1f s", key, asked - lost)
+                return ok, raw, stamp, 0.0
+        return ok, raw, stamp, time.perf_counter() - lost
+
+    def _get(self, key: str, payload: bytes, timeout_s: float) -> tuple[bool, bytes, bytes]:
+        """(good, payload, attachment) of the first reply to a query on `key`;
+        (False, b"", b"") when none came."""
+        replies = self.session.get(
+            key,
+            payload=payload,
+            attachment=f"{timeout_s:.3f}".encode("ascii"),  # the budget (see the module doc)
+            timeout=timeout_s,
+            target=zenoh.QueryTarget.BEST_MATCHING,
+            congestion_control=BLOCK,
+            priority=DATA,
+        )
+        for reply in replies:
+            if reply.ok is not None:
+                stamp = reply.ok.attachment
+                return True, reply.ok.payload.to_bytes(), stamp.to_bytes() if stamp else b""
+            if reply.err is not None:
+                return False, reply.err.payload.to_bytes(), b""
+        return False, b"", b""
+
+    # ------------------------------------------------------------ taps
+
+    @contextlib.contextmanager
+    def tapped(self, tap: Tap) -> Iterator[None]:
+        """Within the block, hand every call and publication of this thread to `tap`.
+
+        `tap` runs in the calling thread after each exchange (a call's reply or error
+        included); what `tap` itself sends is not tapped.
+        """
+        self._tap.fn = tap
+        try:
+            yield
+        finally:
+            self._tap.fn = None
+
+    def _tell(self, tap: Tap, exchange: Exchange) -> None:
+        self._tap.fn = None  # the tap's own calls and publications are not tapped
+        try:
+            tap(exchange)
+        finally:
+            self._tap.fn = tap
+
     # ------------------------------------------------------------ pub/sub
 
     def publish(self, key: str, msg: Any) -> None:
         """Publish a message reliably (Block congestion control) on `key`."""
-        self.session.put(key, codec.encode(msg), congestion_control=BLOCK, priority=DATA)
+        payload = codec.encode(msg)
+        tap: Tap | None = getattr(self._tap, "fn", None)
+        if tap is not None:
+            now = time.time_ns()
+            self._tell(
+                tap, Exchange("publication", key, type(msg).TYPE_NAME, payload, now, replied_ns=now)
+            )
+        self.publish_bytes(key, payload)
+
+    def publish_bytes(self, key: str, payload: bytes) -> None:
+        """Publish already-encoded message bytes reliably on `key` (e.g. a replayed message)."""
+        self.session.put(key, payload, congestion_control=BLOCK, priority=DATA)
 
     def subscribe(self, key: str, msg_type: type[Rep], callback: Callable[[Rep], None]) -> None:
         """Call `callback` with each decoded `msg_type` published on `key`.
@@ -306,8 +495,8 @@ class Bus:
 
     def wait_alive(self, key: str, timeout_s: float) -> None:
         """Block until the liveliness token `key` exists, or raise `RequestTimeout`."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        until = time.monotonic() + timeout_s
+        while time.monotonic() < until:
             if self.alive(key, timeout_s=min(1.0, timeout_s)):
                 return
             time.sleep(0.05)

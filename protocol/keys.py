@@ -33,7 +33,11 @@ PERCEIVE = "perceive"
 GRASP_PLAN = "plan"
 MOTION_PICK, MOTION_MOVE = "pick", "move"
 PLANNER_RUN, PLANNER_SET_POLICY, PLANNER_EVENTS = "run_episode", "set_policy", "events"
+PLANNER_RECORD = "record"  # every bus message of an episode asked to be recorded
 POLICY_SELECT = "select"
+HUMAN = "human"  # the HUMAN policy's name; its service is ``policy/human``
+HUMAN_PROMPT, HUMAN_PENDING, HUMAN_ANSWER = "prompt", "pending", "answer"
+CONSOLE = "console"  # the web console (a viewer with controls)
 VLM_GENERATE = "generate"
 
 
@@ -76,9 +80,25 @@ class Keys:
         """Wildcard matching every policy's select endpoint."""
         return f"{ROOT}/{self.ns}/policy/*/{POLICY_SELECT}"
 
+    def human_prompt(self) -> str:
+        """``torc/<ns>/policy/human/prompt``: the HUMAN policy publishes each question here."""
+        return self.endpoint(policy_service(HUMAN), HUMAN_PROMPT)
+
+    def human_pending(self) -> str:
+        """``torc/<ns>/policy/human/pending``: the open question, for a console that joins late."""
+        return self.endpoint(policy_service(HUMAN), HUMAN_PENDING)
+
+    def human_answer(self) -> str:
+        """``torc/<ns>/policy/human/answer``: a person's choice for an open question."""
+        return self.endpoint(policy_service(HUMAN), HUMAN_ANSWER)
+
     def events(self) -> str:
         """The executive's step-event stream."""
         return self.endpoint(PLANNER, PLANNER_EVENTS)
+
+    def record(self) -> str:
+        """The executive's stream of recorded bus messages (`m.BusRecord`)."""
+        return self.endpoint(PLANNER, PLANNER_RECORD)
 
     def alive(self, service: str, instance: str) -> str:
         """Liveliness token of one service instance."""

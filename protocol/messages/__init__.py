@@ -2,6 +2,13 @@
 
 from protocol.messages.common import ErrorReply, HealthReply, HealthRequest
 from protocol.messages.grasp import Grasp, GraspPlan, GraspRequest, ObjectGrasps
+from protocol.messages.human import (
+    HumanAnswer,
+    HumanAnswerReply,
+    HumanPending,
+    HumanPendingRequest,
+    HumanPrompt,
+)
 from protocol.messages.motion import (
     ExecuteRequest,
     ExecutionResult,
@@ -15,6 +22,7 @@ from protocol.messages.motion import (
 )
 from protocol.messages.planner import (
     BlockedBy,
+    BusRecord,
     Candidate,
     EpisodeRequest,
     EpisodeResult,
@@ -49,6 +57,7 @@ __all__ = [
     "BlockedBy",
     "Boundary",
     "BoundarySide",
+    "BusRecord",
     "CameraInfo",
     "Candidate",
     "EpisodeInfo",
@@ -65,6 +74,11 @@ __all__ = [
     "GripperCommand",
     "HealthReply",
     "HealthRequest",
+    "HumanAnswer",
+    "HumanAnswerReply",
+    "HumanPending",
+    "HumanPendingRequest",
+    "HumanPrompt",
     "MovePlan",
     "MoveRequest",
     "ObjectGrasps",

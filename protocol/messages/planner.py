@@ -85,7 +85,7 @@ class VlmUsage:
         )
 
 
-@message("torc.SelectRequest", version=2)
+@message("torc.SelectRequest", version=3)
 class SelectRequest:
     """Ask a selection policy which object to remove next.
 
@@ -104,6 +104,9 @@ class SelectRequest:
         labelled_png: the camera image with each object of the segmentation outlined and
             its id drawn, PNG-encoded; only sent to policies that read images (the
             executive's `image_policies`), else empty.
+        labels_png: the segmentation label image (object id per pixel, 0 = background) as
+            a lossless 16-bit greyscale PNG, for policies that map image pixels to objects
+            (the executive's `label_policies`: HUMAN's clicks), else empty. New in v3.
     """
 
     episode_id: str
@@ -118,6 +121,7 @@ class SelectRequest:
     boundaries: list[Boundary] = field(default_factory=list)
     occlusion_m3: dict[int, float] = field(default_factory=dict)
     labelled_png: bytes = b""
+    labels_png: bytes = b""
 
 
 EdgeKind = Literal["below", "behind", "blocked_by", "hidden_target"]
@@ -180,7 +184,7 @@ class SetPolicyReply:
     previous: str
 
 
-@message("torc.EpisodeRequest")
+@message("torc.EpisodeRequest", version=2)
 class EpisodeRequest:
     """Run one episode.
 
@@ -190,6 +194,8 @@ class EpisodeRequest:
         seed: episode seed (policy choices, grasp sampling).
         max_picks: pick budget.
         episode_id: caller-chosen id, used in events and logs.
+        record: publish every bus message of the episode as a `BusRecord` on the record
+            topic (`Keys.record`), for a recorder such as `torc episode --record`.
     """
 
     scene: str
@@ -197,6 +203,44 @@ class EpisodeRequest:
     seed: int
     max_picks: int
     episode_id: str
+    record: bool = False
+
+
+RecordKind = Literal["call", "publication"]
+
+
+@message("torc.BusRecord")
+class BusRecord:
+    """One call (request and reply) or one publication of a recorded episode, as on the wire.
+
+    Attributes:
+        episode_id: the episode.
+        seq: this record's index in the episode, from 0 (a gap means one was lost).
+        kind: a call (a request and its reply) or a publication (one message).
+        key: the Zenoh key called or published on.
+        request_type: type name of the request or published message ("torc.SelectRequest").
+        request: its msgpack bytes exactly as sent.
+        sent_ns: when it was sent [ns since the Unix epoch, the executive's clock].
+        reply_type: type name of the reply ("torc.ErrorReply" for an error reply); "" for a
+            publication or a call that got no reply (timeout, nothing serving).
+        reply: the reply's msgpack bytes exactly as received (empty when none).
+        replied_ns: when the reply came or the call gave up [ns since the Unix epoch];
+            `sent_ns` for a publication.
+        last: the episode's final record, its `run_episode` call (`EpisodeRequest` and
+            `EpisodeResult`); nothing of the episode follows it.
+    """
+
+    episode_id: str
+    seq: int
+    kind: RecordKind
+    key: str
+    request_type: str
+    request: bytes
+    sent_ns: int
+    reply_type: str
+    reply: bytes
+    replied_ns: int
+    last: bool = False
 
 
 @struct

@@ -36,7 +36,9 @@ class Observation:
     Attributes:
         stamp_s: capture time [s] on the simulator (or robot) clock.
         rgb: HxWx3 colour image, uint8.
-        depth_m: HxW depth along the optical axis [m], float32; 0 = no return.
+        depth_m: HxW depth along the optical axis [m], float32. No return reads as 0
+            (a real sensor's dropout; the simulator's depth noise model) or as a value past
+            the scene (the simulator's background, beyond 10 m): readers treat both as none.
         segmentation: HxW int32 instance ids; 0 = not an object. In simulation these
             are the scene's object ids (ground truth); on hardware, a segmentation backend's.
         camera: intrinsics and pose.

@@ -187,3 +187,131 @@ def test_a_restarted_server_on_the_same_key_answers_from_a_new_epoch(router):
     client.close()
     assert epochs[0] != epochs[1]
     assert all(len(e) == 16 and int(e, 16) >= 0 for e in epochs)
+
+
+def test_health_answers_while_a_long_request_holds_the_only_worker(router):
+    """The service has one worker, busy for 1.5 s; health, on the control-plane worker,
+    answers before the long request ends."""
+    server = Bus.connect(router.endpoint, "echo", workers=1)
+    client = Bus.connect(router.endpoint, "client")
+    health = K.Keys("t").endpoint("echo", K.HEALTH)
+    done = threading.Event()
+
+    def slow(req: m.ResetRequest) -> m.EpisodeInfoRequest:
+        time.sleep(1.5)
+        done.set()
+        return m.EpisodeInfoRequest()
+
+    def healthy(_req: m.HealthRequest) -> m.HealthReply:
+        return m.HealthReply(service="echo", instance="1", version="0", uptime_s=0.0, detail={})
+
+    try:
+        server.serve(KEY, m.ResetRequest, slow)
+        server.serve(health, m.HealthRequest, healthy, control=True)
+        long_call = threading.Thread(
+            target=client.call,
+            args=(KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5),
+        )
+        long_call.start()
+        time.sleep(0.3)  # the long request is running
+        reply = client.call(health, m.HealthRequest(), m.HealthReply, 1.0)
+        assert reply.service == "echo" and not done.is_set()
+        long_call.join()
+    finally:
+        client.close()
+        server.close()
+
+
+def test_a_request_whose_deadline_passed_in_the_queue_is_not_started(router):
+    """The worker is busy for 1.5 s; a second request with a 0.4 s budget waits in the queue
+    past its deadline: its caller times out and the handler never runs it. A handler sees its
+    own deadline, counted from the query's arrival with the caller's budget."""
+    from protocol.deadlines import deadline
+
+    server = Bus.connect(router.endpoint, "echo", workers=1)
+    client = Bus.connect(router.endpoint, "client")
+    started: list[str] = []
+    budgets: list[float] = []
+
+    def handler(req: m.ResetRequest) -> m.EpisodeInfoRequest:
+        started.append(req.scene)
+        budgets.append(deadline() - time.monotonic())
+        if req.scene == "slow":
+            time.sleep(1.5)
+        return m.EpisodeInfoRequest()
+
+    try:
+        server.serve(KEY, m.ResetRequest, handler)
+        first = threading.Thread(
+            target=client.call,
+            args=(KEY, m.ResetRequest(scene="slow", seed=0), m.EpisodeInfoRequest, 5.0),
+        )
+        first.start()
+        time.sleep(0.3)
+        with pytest.raises(RequestTimeout):
+            client.call(KEY, m.ResetRequest(scene="late", seed=0), m.EpisodeInfoRequest, 0.4)
+        first.join()
+        time.sleep(0.3)  # the worker has taken the late request off the queue by now
+        assert started == ["slow"]
+        assert 4.0 < budgets[0] <= 5.0
+    finally:
+        client.close()
+        server.close()
+    assert deadline() == float("inf")  # outside a handler
+
+
+def test_a_call_waits_for_a_lost_route_to_come_back_within_its_deadline(router):
+    """The server answered once, then its process went away; a server on the same key comes
+    back 1 s later: the next call waits for it and gets the reply, instead of failing with
+    "nothing serves". A key that never answered still fails at once."""
+    client = Bus.connect(router.endpoint, "client")
+    first = Bus.connect(router.endpoint, "echo")
+    first.serve(KEY, m.ResetRequest, _handler)
+    request = m.ResetRequest(scene="a", seed=0)
+    second: list[Bus] = []
+    back: threading.Thread | None = None
+    try:
+        client.call(KEY, request, m.EpisodeInfoRequest, 5.0)
+        first.close()
+
+        def come_back() -> None:
+            time.sleep(1.0)
+            bus = Bus.connect(router.endpoint, "echo")
+            bus.serve(KEY, m.ResetRequest, _handler)
+            second.append(bus)
+
+        back = threading.Thread(target=come_back)
+        back.start()
+        t0 = time.monotonic()
+        assert isinstance(
+            client.call(KEY, request, m.EpisodeInfoRequest, 30.0), m.EpisodeInfoRequest
+        )
+        assert (
+            0.8 < time.monotonic() - t0 < 25.0
+        )  # the new server starts slowly on a loaded machine
+        t0 = time.monotonic()
+        with pytest.raises(ServiceUnavailable, match="nothing serves"):
+            client.call(KEY + "_never", request, m.EpisodeInfoRequest, 20.0)
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        if back is not None:
+            back.join()  # its bus must exist before it can be closed
+        client.close()
+        for bus in second:
+            bus.close()
+
+
+def test_a_route_that_stays_lost_ends_the_call_at_its_deadline_saying_so(router):
+    client = Bus.connect(router.endpoint, "client")
+    server = Bus.connect(router.endpoint, "echo")
+    server.serve(KEY, m.ResetRequest, _handler)
+    request = m.ResetRequest(scene="a", seed=0)
+    try:
+        client.call(KEY, request, m.EpisodeInfoRequest, 5.0)
+        server.close()
+        t0 = time.monotonic()
+        with pytest.raises(ServiceUnavailable, match=r"lost the link to .* no route for the last"):
+            client.call(KEY, request, m.EpisodeInfoRequest, 1.5)
+        assert 1.0 < time.monotonic() - t0 < 6.0
+    finally:
+        client.close()
