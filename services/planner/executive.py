@@ -32,8 +32,17 @@ from services.planner.episode import (
 )
 from services.planner.graph_overlay import draw_graph
 from services.planner.labelled_image import labelled_png
-from services.planner.overlay import annotate, png_bytes
+from services.planner.labels_png import encode_labels
+from services.planner.overlay import png_bytes
+from services.planner.recorder import EpisodeRecorder
 from services.planner.select_request import candidates_of, select_request
+from services.planner.step_picture import (
+    DIRECT,
+    DIRECT_TEXT,
+    draw_step,
+    grasp_pixels,
+    step_view,
+)
 
 
 class Client(Protocol):
@@ -102,7 +111,22 @@ class Executive:
     def run(
         self, request: m.EpisodeRequest, on_step: Callable[[m.StepEvent], None] | None = None
     ) -> m.EpisodeResult:
-        """Run one episode to its end; never raises for a failing service (ends with a reason)."""
+        """Run one episode to its end; never raises for a failing service (ends with a reason).
+
+        With `request.record`, every call and publication of the episode is published on
+        the record topic as it happens (`services.planner.recorder`).
+        """
+        if not request.record:
+            return self._run(request, on_step)
+        recorder = EpisodeRecorder(self.client, self.keys, request)
+        with recorder.tapping():
+            result = self._run(request, on_step)
+            recorder.finish(result)
+        return result
+
+    def _run(
+        self, request: m.EpisodeRequest, on_step: Callable[[m.StepEvent], None] | None
+    ) -> m.EpisodeResult:
         if request.max_picks < 1:
             raise InvalidRequest("max_picks must be >= 1", max_picks=request.max_picks)
         if request.policy:
@@ -213,14 +237,17 @@ class Executive:
         except TorcError as exc:
             raise StepFailed(f"step {step}: sensing or grasp planning failed: {exc}") from exc
         policy = self.policy
+        in_bin = set(st.removed)  # before this step's pick: greyed out in the step picture
         excluded: set[int] = set()
         failures: list[str] = []
         # The labelled image is drawn once, and only when a policy that reads it is asked.
         wants_image = policy in self.config.image_policies
         image = functools.cache(lambda: labelled_png(obs.rgb, scene.labels) if wants_image else b"")
+        wants_labels = policy in self.config.label_policies
+        labels = functools.cache(lambda: encode_labels(scene.labels) if wants_labels else b"")
         vlm, fallback = m.VlmUsage(), ""
         for _ in range(self.config.max_choices_per_step):
-            reply = self._choose(st, scene, plan, excluded, policy, times, image)
+            reply = self._choose(st, scene, plan, excluded, policy, times, image, labels)
             choice, rationale = reply.object_id, reply.rationale
             vlm, fallback = vlm.plus(reply.vlm), reply.fallback or fallback
             grasps = plan.for_object(choice).grasps
@@ -249,7 +276,6 @@ class Executive:
                 raise StepFailed(f"step {step}: motion planning failed: {exc}") from exc
         else:
             raise StepFailed(f"step {step}: no chosen object could be planned: {failures}")
-        snapshot = self._snapshot(obs, scene, info, reply, step, policy)
         result = self._execute(st, times, pick.segments, choice, step)
         record = self._record(
             st,
@@ -269,21 +295,31 @@ class Executive:
             record = dataclasses.replace(record, disturbed_ids=disturbed)
         record = dataclasses.replace(record, vlm=vlm, fallback=fallback)
         record = with_times(record, times, time.perf_counter() - t0)
+        grasp = grasps[pick.grasp_index]
+        snapshot = self._snapshot(obs, info, scene, plan, reply, record, grasp, in_bin, excluded)
         return record, snapshot
 
     def _choose(
-        self, st, scene, plan, excluded, policy, times, image: Callable[[], bytes] = bytes
+        self,
+        st,
+        scene,
+        plan,
+        excluded,
+        policy,
+        times,
+        image: Callable[[], bytes] = bytes,
+        labels: Callable[[], bytes] = bytes,
     ) -> m.SelectReply:
         info = st.info
         target = plan.for_object(info.target_id)
         if target is not None and target.grasps and info.target_id not in excluded:
-            return m.SelectReply(
-                object_id=info.target_id, policy="target", rationale="the target has a valid grasp"
-            )
+            return m.SelectReply(object_id=info.target_id, policy=DIRECT, rationale=DIRECT_TEXT)
         candidates = candidates_of(info, scene, plan, excluded | st.removed)
         if not candidates:
             raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
         request = select_request(st, scene, plan, candidates, image())
+        if labels_png := labels():
+            request = dataclasses.replace(request, labels_png=labels_png)
         try:
             reply = self._call(
                 st,
@@ -292,7 +328,7 @@ class Executive:
                 self.keys.policy_select(policy),
                 request,
                 m.SelectReply,
-                self.config.timeouts.select_s,
+                self.config.timeouts.select_timeout_s(policy),
                 epoch_of=K.policy_service(policy),
             )
         except TorcError as exc:
@@ -361,7 +397,7 @@ class Executive:
         detail = result.reason or rationale
         return m.StepRecord(
             step=step,
-            policy=policy if choice != target else "target",
+            policy=policy if choice != target else DIRECT,
             object_id=choice,
             object_name=name,
             grasp_score=grasp.score,
@@ -375,12 +411,15 @@ class Executive:
             disturbed_ids=list(result.disturbed_ids),
         )
 
-    def _snapshot(self, obs, scene, info, reply: m.SelectReply, step: int, policy: str) -> bytes:
+    def _snapshot(
+        self, obs, info, scene, plan, reply: m.SelectReply, record, grasp, in_bin, excluded
+    ) -> bytes:
+        """The step picture (`step_picture.py`), drawn once the step's outcome is known."""
         if not self.config.snapshots:
             return b""
-        choice = reply.object_id
-        title = f"step {step}  policy {policy}  pick {choice} ({info.object_names.get(choice)})"
-        picture = annotate(obs.rgb, scene.labels, info.target_id, choice, title)
+        where = grasp_pixels(grasp, obs.camera)
+        view = step_view(info, scene, plan, reply, record, in_bin, excluded, where)
+        picture = draw_step(obs.rgb, scene.labels, view)
         if reply.graph:
             picture = draw_graph(picture, scene.labels, reply.graph, info.target_id, reply.path)
         return png_bytes(picture)

@@ -1,4 +1,8 @@
-"""Step pictures: the camera image with the segmentation overlaid and object ids drawn."""
+"""The camera image with the segmentation overlaid and object ids drawn, and PNG encoding.
+
+The labelled image a VLM reads is drawn here (`labelled_image.py`); the step picture of the
+executive, which also explains the decision, is `step_picture.py`.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,8 @@ import cv2
 import numpy as np
 
 
-def _colour(object_id: int) -> tuple[int, int, int]:
+def colour(object_id: int) -> tuple[int, int, int]:
+    """The tint (RGB) of an object, the same in every picture."""
     rng = np.random.default_rng(object_id * 7919)
     r, g, b = (int(c) for c in rng.integers(60, 255, 3))
     return r, g, b
@@ -28,14 +33,14 @@ def annotate(
     ids = [int(i) for i in np.unique(labels) if i > 0]
     for oid in ids:
         mask = labels == oid
-        out[mask] = (1 - alpha) * out[mask] + alpha * np.array(_colour(oid), np.float32)
+        out[mask] = (1 - alpha) * out[mask] + alpha * np.array(colour(oid), np.float32)
     img = np.ascontiguousarray(out.clip(0, 255).astype(np.uint8))
     for oid in ids:
         mask = (labels == oid).astype(np.uint8)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         thick = 3 if oid == chosen_id else 1
-        colour = (255, 255, 255) if oid == chosen_id else _colour(oid)
-        cv2.drawContours(img, contours, -1, colour, thick)
+        rgb_line = (255, 255, 255) if oid == chosen_id else colour(oid)
+        cv2.drawContours(img, contours, -1, rgb_line, thick)
         vs, us = np.nonzero(mask)
         text = f"T{oid}" if oid == target_id else str(oid)
         org = (int(us.mean()) - 8, int(vs.mean()) + 6)

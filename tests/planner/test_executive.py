@@ -9,6 +9,7 @@ from protocol import messages as m
 from protocol.errors import PlanningFailed, ServiceUnavailable, TorcError
 from services.planner.config import ExecutiveConfig
 from services.planner.executive import Executive
+from services.planner.step_picture import DIRECT, DIRECT_TEXT
 from tests.protocol.samples import bin_spec, grasp, observation, segment, traj_segment
 
 TARGET = 1
@@ -121,6 +122,19 @@ def test_graspable_target_is_picked_without_asking_the_policy():
     assert result.success and result.reason == "target_picked" and result.picks == 1
     assert cell.select_keys == []
     assert result.steps[0].outcome == "picked_target"
+
+
+def test_step_events_carry_a_picture_and_name_the_direct_pick():
+    """With snapshots on every step event carries a PNG; the step that picks the graspable
+    target without a policy is recorded as "target" with its reason, not the active policy."""
+    cell = ScriptedCell([{2, 3}, {1, 3}], on_select=lambda r: 3)
+    ex = Executive(ExecutiveConfig(ns="t", snapshots=True), cell)
+    events: list[m.StepEvent] = []
+    req = m.EpisodeRequest(scene="s", policy="random", seed=0, max_picks=5, episode_id="e")
+    assert ex.run(req, events.append).success
+    assert [(e.record.policy, e.record.object_id) for e in events] == [("random", 3), (DIRECT, 1)]
+    assert events[1].record.detail == DIRECT_TEXT == "target graspable: picked directly"
+    assert all(e.snapshot_png.startswith(b"\x89PNG") for e in events)
 
 
 def test_policy_removes_a_blocker_then_the_target_is_picked():
