@@ -24,6 +24,7 @@ from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.manifest import Manifest
 from services.launch.supervisor import Supervisor
+from services.record.sink import RecordTopic, info_of
 from services.sim.service import SCENE_DIR
 from services.sim.variation import with_sim_flags
 
@@ -90,6 +91,8 @@ class CellPool:
         log_dir: service logs go to ``<log_dir>/<ns>/<instance>.log``.
         prefix: namespace prefix.
         ready_timeout_s: how long the services of all cells may take to come up [s].
+        record_dir: record every episode to ``<record_dir>/<episode_id>.mcap``
+            (`services.record`); None: no recordings.
     """
 
     def __init__(
@@ -99,6 +102,7 @@ class CellPool:
         log_dir: Path,
         prefix: str = "bench",
         ready_timeout_s: float = 240.0,
+        record_dir: Path | None = None,
     ) -> None:
         if n_cells < 1:
             raise ValueError(f"n_cells must be >= 1, got {n_cells}")
@@ -106,6 +110,8 @@ class CellPool:
         self.manifest = manifest
         self.log_dir = log_dir
         self.ready_timeout_s = ready_timeout_s
+        self.record_dir = record_dir
+        self._records: RecordTopic | None = None
         self.router: Router | None = None
         self.bus: Bus | None = None
         self.supervisors: list[Supervisor] = []
@@ -121,6 +127,8 @@ class CellPool:
             for sup in self.supervisors:
                 sup.wait_ready(self.ready_timeout_s)
             self.bus = Bus.connect(self.router.endpoint, "bench")
+            if self.record_dir is not None:
+                self._records = RecordTopic(self.bus, self.namespaces)
         except BaseException:
             self.close()
             raise
@@ -223,9 +231,16 @@ class CellPool:
             seed=job.seed,
             max_picks=job.max_picks,
             episode_id=job.episode_id,
+            record=self._records is not None,
         )
         key = K.Keys(ns).endpoint(K.PLANNER, K.PLANNER_RUN)
         try:
-            return bus.call(key, request, m.EpisodeResult, EPISODE_TIMEOUT_S), ""
+            if self._records is None or self.record_dir is None:
+                return bus.call(key, request, m.EpisodeResult, EPISODE_TIMEOUT_S), ""
+            path = self.record_dir / f"{job.episode_id}.mcap"
+            with self._records.recording(job.episode_id, path, info_of(request, ns)) as file:
+                result = bus.call(key, request, m.EpisodeResult, EPISODE_TIMEOUT_S)
+                file.wait_last()
+            return result, ""
         except TorcError as exc:
             return None, f"{type(exc).__name__}: {exc}"

@@ -28,6 +28,7 @@ from protocol import messages as m
 from protocol.errors import ConfigError, TorcError
 from services.bench.cells import CellPool, EpisodeJob, bench_manifest
 from services.bench.fingerprint import code_fingerprint, file_hash
+from services.bench.progress import Progress, hms
 from services.bench.records import (
     EpisodeRecord,
     StepTimes,
@@ -38,6 +39,8 @@ from services.bench.records import (
 )
 from services.bench.report import markdown_summary, write_report
 from services.common.service import VERSION
+from services.console.launch import DEFAULT_PORT as CONSOLE_PORT
+from services.console.launch import with_console, without
 from services.launch.manifest import Manifest, load_manifest
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
 from services.planner.policies.oracle import reference_pick_count
@@ -56,7 +59,8 @@ EPILOG = """examples:
 
 Results: DIR/episodes.jsonl (one line per episode), DIR/report.html with the summary
 table and the plots (success_rate.png, picks.png, compute_time.png, drop_rate.png),
-service logs in DIR/logs/. Rerun the same command to resume an interrupted run: finished
+service logs in DIR/logs/, with --record one MCAP file per episode in DIR/recordings/
+(`torc replay FILE`). Rerun the same command to resume an interrupted run: finished
 episodes are skipped. ORACLE reads privileged simulator state: it is a reference bound.
 """
 DEFAULT_SCENES = "clutter_*.json"  # the committed dataset in data/scenes/
@@ -84,6 +88,8 @@ class BenchPlan:
             then lists every code fingerprint that contributed).
         vlm_backend: the gateway's backend ("none" when not given).
         vlm_model: the gateway's model ("" for the backend's default).
+        record: record each episode to ``<out_dir>/recordings/<episode id>.mcap``
+            (`torc replay` plays one back).
     """
 
     policies: tuple[str, ...]
@@ -99,6 +105,7 @@ class BenchPlan:
     allow_code_change: bool = False
     vlm_backend: str = "none"
     vlm_model: str = ""
+    record: bool = False
 
     @property
     def sim_flags(self) -> tuple[str, ...]:
@@ -161,41 +168,6 @@ def _git_commit() -> str:
     except OSError:
         return ""
     return out.stdout.strip()
-
-
-class Progress:
-    """One line per finished episode: a bar, success so far, elapsed and time left."""
-
-    def __init__(self, total: int, done: int, out=sys.stdout) -> None:
-        self.total, self.done, self.out = total, done, out
-        self.ran = self.ok = self.errors = 0
-        self.t0 = time.monotonic()
-
-    def episode(self, text: str, success: bool, error: bool = False) -> None:
-        self.done += not error
-        self.ran += not error
-        self.ok += success
-        self.errors += error
-        elapsed = time.monotonic() - self.t0
-        left = elapsed / self.ran * (self.total - self.done) if self.ran else float("nan")
-        filled = int(20 * self.done / self.total) if self.total else 20
-        bar = "#" * filled + "." * (20 - filled)
-        line = (
-            f"[{bar}] {self.done}/{self.total} | success {self.ok}/{self.ran} this run"
-            + (f" | {self.errors} errors" if self.errors else "")
-            + f" | {_hms(elapsed)} elapsed, ~{_hms(left)} left | {text}"
-        )
-        print(line, file=self.out, flush=True)
-
-    def note(self, text: str) -> None:
-        print(f"[bench] {text}", file=self.out, flush=True)
-
-
-def _hms(seconds: float) -> str:
-    if seconds != seconds:  # NaN
-        return "?"
-    s = int(seconds)
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
 def _record(
@@ -304,14 +276,22 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         }  # fmt: skip
         gen = {s.name: s.provenance.generator if s.provenance else "hand-built" for s in scenes}
         t0 = time.monotonic()
-        cells = min(plan.cells, len(todo))
+        # HUMAN: one expert at one console answers the episodes one after another.
+        human = K.HUMAN in plan.policies
+        cells = 1 if human else min(plan.cells, len(todo))
         cell_manifest = bench_manifest(manifest, plan.sim_flags, scene_dir)
-        with CellPool(cells, cell_manifest, plan.out_dir / "logs") as pool:
+        if not human:
+            cell_manifest = without(cell_manifest, K.policy_service(K.HUMAN))
+        cell_manifest, console = with_console(cell_manifest, CONSOLE_PORT, human)
+        recordings = plan.out_dir / "recordings" if plan.record else None
+        with CellPool(cells, cell_manifest, plan.out_dir / "logs", record_dir=recordings) as pool:
             log(f"[bench] {cells} cell(s) up in {time.monotonic() - t0:.0f} s")
+            if console:
+                log(f"[bench] HUMAN episodes: choose each object at {console}")
             ready = check_policies(pool, plan.policies, log)
             todo = [j for j in todo if j.policy in ready]
             wanted = sum(j.policy in ready for j in jobs)
-            progress = Progress(wanted, wanted - len(todo))
+            progress = Progress(wanted, wanted - len(todo), (j.policy for j in todo), cells)
 
             attempts: Counter[EpisodeJob] = Counter()
 
@@ -325,19 +305,21 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
                     progress.note(f"{name}: service error, running it again: {why}")
                     return True
                 if result is None:
-                    progress.episode(f"{name}: not recorded, the cell failed: {error}", False, True)
+                    text = f"{name}: not recorded, the cell failed: {error}"
+                    progress.episode(text, False, job.policy, error=True)
                     return False
                 v = {**versions, "generator": gen[job.scene]}
                 append_record(plan.jsonl, _record(job, result, oracle_picks[job.scene], v, ns))
                 what = "success" if result.success else f"failure ({result.reason})"
                 progress.episode(
-                    f"{name}: {what}, {result.picks} picks, {result.total_s:.0f} s", result.success
-                )
+                    f"{name}: {what}, {result.picks} picks, {result.total_s:.0f} s",
+                    result.success, job.policy, result.total_s,
+                )  # fmt: skip
                 return False
 
             pool.run(todo, on_done, stop)
         ran = progress.ran
-        log(f"[bench] this run: {ran} episodes in {_hms(time.monotonic() - t0)} wall")
+        log(f"[bench] this run: {ran} episodes in {hms(time.monotonic() - t0)} wall")
     records = load_records(plan.jsonl)
     if not records:
         raise ConfigError("no episodes recorded; nothing to report")
@@ -372,7 +354,10 @@ def add_bench_args(parser: argparse.ArgumentParser) -> None:
         "--scenes", default=None,
         help="scene folder, glob or file (default data/scenes/clutter_*.json, the dataset)",
     )  # fmt: skip
-    parser.add_argument("--out", type=Path, default=Path("out/bench"), help="results folder")
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/bench"),
+        help="results folder: episodes.jsonl, bench.json, report, plots (default out/bench)",
+    )  # fmt: skip
     parser.add_argument(
         "--cells", type=int, default=os.cpu_count() or 1,
         help="cells side by side, each a full set of services (default: one per CPU core)",
@@ -380,11 +365,17 @@ def add_bench_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     parser.add_argument("--max-picks", type=int, default=10, help="pick budget (default 10)")
     parser.add_argument(
-        "--manifest", default=DEFAULT_MANIFEST, help=f"services of each cell ({DEFAULT_MANIFEST})"
-    )
+        "--manifest", default=DEFAULT_MANIFEST,
+        help=f"launch manifest of each cell (default {DEFAULT_MANIFEST})",
+    )  # fmt: skip
     add_variation_args(
         parser, perturb_mm=BENCH_SHIFT_M * 1000.0, perturb_deg=BENCH_YAW_DEG,
         why="; trials of a scene must start from different states",
+    )  # fmt: skip
+    parser.add_argument(
+        "--record", action="store_true",
+        help="record each episode (every bus message) to DIR/recordings/"
+        "<scene>-<policy>-t<trial>.mcap for `torc replay` (default: off)",
     )  # fmt: skip
     parser.add_argument(
         "--allow-code-change", action="store_true",
@@ -417,6 +408,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             perturb_mm=args.perturb_mm, perturb_deg=args.perturb_deg,
             depth_noise=args.depth_noise, allow_code_change=args.allow_code_change,
             vlm_backend=args.vlm_backend or "none", vlm_model=args.vlm_model or "",
+            record=args.record,
         )  # fmt: skip
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

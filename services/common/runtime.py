@@ -27,7 +27,7 @@ def bind(service: Service, bus: Bus, ns: str) -> list[str]:
     served = []
     for ep in [*service.endpoints(), _health(service)]:
         key = keys.endpoint(service.name, ep.name)
-        bus.serve(key, ep.request, ep.handler)
+        bus.serve(key, ep.request, ep.handler, control=ep.name == K.HEALTH)
         served.append(key)
     bus.declare_alive(keys.alive(service.name, service.instance))
     return served
@@ -37,12 +37,23 @@ def _health(service: Service) -> Endpoint:
     return Endpoint(K.HEALTH, HealthRequest, service.health)
 
 
-def run(service: Service, connect: str, ns: str, stop: threading.Event | None = None) -> None:
-    """Connect to the router, serve `service` until `stop` is set or a signal arrives."""
+def run(
+    service: Service,
+    connect: str,
+    ns: str,
+    stop: threading.Event | None = None,
+    secure: str | None = None,
+) -> None:
+    """Connect to the router, serve `service` until `stop` is set or a signal arrives.
+
+    `secure`: a host folder of ``torc secure init``; the service logs in as its own role.
+    """
     stop = stop or threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    bus = Bus.connect(connect, service.name, workers=service.workers, epoch=service.epoch)
+    bus = Bus.connect(
+        connect, service.name, workers=service.workers, epoch=service.epoch, secure=secure
+    )
     try:
         service.on_connect(bus)
         served = bind(service, bus, ns)
@@ -75,6 +86,13 @@ def common_parser(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--ns", default="cell0", help="cell namespace (default cell0)")
     parser.add_argument("--instance", default=str(os.getpid()), help="instance id (default: pid)")
     parser.add_argument("--log-level", default="WARNING", help="Python log level")
+    parser.add_argument(
+        "--secure",
+        metavar="DIR",
+        default=None,
+        help="host folder of `torc secure init`: mutual TLS, log in as this service's role "
+        "(default: plain TCP)",
+    )
     return parser
 
 
@@ -93,7 +111,7 @@ def service_main(
     try:
         K.check_name(args.ns, "namespace")
         service = build(args)
-        run(service, args.connect, args.ns)
+        run(service, args.connect, args.ns, secure=args.secure)
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

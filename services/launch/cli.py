@@ -24,6 +24,12 @@ COMMANDS = {
         "add_episode_args",
         "run one episode on a cell that is already up (e.g. after `torc up`)",
     ),
+    "replay": (
+        "services.record.replay",
+        "cmd_replay",
+        "add_replay_args",
+        "play a recorded episode back onto a bus, or ask a policy about its recorded steps",
+    ),
     "policy": (
         "services.launch.policy",
         "cmd_policy",
@@ -47,6 +53,12 @@ COMMANDS = {
         "cmd_router",
         "add_router_args",
         "run a Zenoh router only (robot PC)",
+    ),
+    "secure": (
+        "services.launch.secure",
+        "cmd_secure",
+        "add_secure_args",
+        "create the CA, host certificates, role logins and Zenoh configs of a secured cell",
     ),
     "bench": (
         "services.bench.runner",

@@ -14,6 +14,7 @@ from protocol import messages as m
 from protocol.bus import Bus
 from protocol.errors import ConfigError, TorcError
 from protocol.router import Router
+from services.console.launch import add_console_args, args_of, with_console
 from services.launch import flags
 from services.launch.episode import follow_episode, format_step, summary
 from services.launch.manifest import Manifest, load_manifest
@@ -40,19 +41,27 @@ def add_demo_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-picks", type=flags.positive_int, default=10, help="pick budget (default 10)"
     )
-    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="step pictures, logs")
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/demo"),
+        help="step pictures and service logs go here (default out/demo)",
+    )  # fmt: skip
     parser.add_argument("--port", type=int, default=0, help="router port (default: a free one)")
     parser.add_argument(
         "--ns", type=flags.name, default="demo", help="cell namespace (default demo)"
     )
-    parser.add_argument("--manifest", default=DEFAULT_MANIFEST, help="services to start")
     parser.add_argument(
-        "--ready-timeout", type=flags.positive_float, default=120.0, help="[s] to come up"
-    )
+        "--manifest", default=DEFAULT_MANIFEST,
+        help=f"launch manifest TOML of the services to start (default {DEFAULT_MANIFEST})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--ready-timeout", type=flags.positive_float, default=120.0,
+        help="how long to wait for every service to come up [s] (default 120)",
+    )  # fmt: skip
     add_variation_args(
         parser, perturb_mm=0.0, perturb_deg=0.0,
         why="; the demo shows the scene as its file has it",
     )  # fmt: skip
+    add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
 
 
@@ -81,6 +90,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         manifest = with_vlm_flags(manifest, vlm_flags(args))
         K.check_name(args.ns, "namespace")
         check_policy(manifest, args.policy)
+        manifest, console = with_console(manifest, *args_of(args))
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -94,6 +104,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
             sup.wait_ready(args.ready_timeout, cancel=stop)
             if stop.is_set():
                 return 130
+            if console:
+                print(f"[demo] console: {console}", flush=True)
             with Bus.connect(router.endpoint, "demo") as bus:
                 return _episode(bus, args, out, stop)
         except TorcError as exc:

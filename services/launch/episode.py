@@ -8,13 +8,16 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from protocol import keys as K
 from protocol import messages as m
 from protocol.bus import Bus
 from protocol.errors import ConfigError, DecodeError, InvalidRequest, NotFound, TorcError
 from services.launch import flags
+from services.launch.secure import add_secure_arg
 from services.launch.up import DEFAULT_CONNECT, DEFAULT_NS, stop_on_signals
+from services.record.sink import record_episode
 
 EPISODE_TIMEOUT_S = 1800.0  # the planner's reply to run_episode [s]
 LAST_EVENT_WAIT_S = 2.0  # how long the last step events may trail the reply [s]
@@ -134,6 +137,12 @@ def add_episode_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ns", type=flags.name, default=DEFAULT_NS, help=f"cell namespace (default {DEFAULT_NS})"
     )
+    parser.add_argument(
+        "--record", type=Path, default=None, metavar="FILE",
+        help="write every bus message of the episode to this MCAP file, for `torc replay` "
+        "(default: no recording)",
+    )  # fmt: skip
+    add_secure_arg(parser)
 
 
 def cmd_episode(args: argparse.Namespace) -> int:
@@ -150,24 +159,33 @@ def cmd_episode(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_picks=args.max_picks,
         episode_id=new_episode_id("episode"),
+        record=args.record is not None,
     )
+    recorded = None
     with stop_on_signals() as stop:
         try:
-            with flags.connect(args.connect, "episode") as bus:
+            with flags.connect(args.connect, "episode", args.secure) as bus:
                 print(
                     f"[episode] {request.episode_id} on {args.connect} ns {args.ns!r}: "
                     f"scene {args.scene!r}, policy {args.policy!r}",
                     flush=True,
                 )
-                result = follow_episode(
-                    bus, args.ns, request, lambda e: print(format_step(e.record), flush=True), stop
-                )
+                with record_episode(bus, args.ns, request, args.record) as file:
+                    result = follow_episode(
+                        bus, args.ns, request, lambda e: print(format_step(e.record), flush=True),
+                        stop,
+                    )  # fmt: skip
+                    if file is not None and result is not None:
+                        file.wait_last()
+                recorded = file.close() if file is not None else None
         except BAD_INPUT as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         except TorcError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
+    if recorded is not None:
+        print(f"[episode] {recorded.line()}", flush=True)
     if result is None:
         print("[episode] interrupted; the planner finishes the episode on its own", flush=True)
         return 130

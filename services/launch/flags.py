@@ -68,16 +68,23 @@ def positive_float(value: str) -> float:
     return number
 
 
-def connect(at: str, what: str) -> Bus:
-    """A client bus on the router at `at`.
+def connect(at: str, what: str, secure: str | None = None) -> Bus:
+    """A client bus on the router at `at` (`secure`: a host folder of ``torc secure init``).
 
     Raises:
-        ServiceUnavailable: no router answers there; the message says how to start one
-            and how to point the command at another.
+        ServiceUnavailable: no router answers there (or, secured, it refused the login);
+            the message says how to start one and how to point the command at another.
     """
     try:
-        return Bus.connect(at, what)
+        return Bus.connect(at, what, secure=secure)
     except ServiceUnavailable as exc:
+        if secure is not None:
+            raise ServiceUnavailable(
+                f"cannot connect to {at} with --secure {secure}: no router answers there, "
+                "or it refused this host's certificate or login (a folder of another "
+                "`torc secure init`?); a secured router is started with `torc router "
+                "--secure DIR` or `torc up --secure DIR`"
+            ) from exc
         raise ServiceUnavailable(
             f"no router answers at {at}: start the cell with `torc up` (or a bare router "
             "with `torc router`), or give a running router with --connect tcp/HOST:PORT"

@@ -133,8 +133,8 @@ class Manifest:
 
 DEFAULT_MANIFEST = Manifest(
     name="one_machine",
-    description="every service on one machine; RANDOM, DG-SELECT, the VLM policies and the "
-    "ORACLE reference bound",
+    description="every service on one machine; RANDOM, DG-SELECT, the VLM policies, HUMAN, "
+    "the ORACLE reference bound and the web console",
     services=(
         ServiceSpec("sim", "services.sim"),
         ServiceSpec("perception", "services.perception"),
@@ -148,7 +148,10 @@ DEFAULT_MANIFEST = Manifest(
         ServiceSpec("policy/vlm_select", "services.planner.policies.vlm_select"),
         ServiceSpec("policy/vlm_grasps", "services.planner.policies.vlm_grasps"),
         ServiceSpec("policy/vlm_fixes_dg", "services.planner.policies.vlm_fixes_dg"),
+        # HUMAN: a person chooses in the web console (the paper's human-expert baseline).
+        ServiceSpec("policy/human", "services.planner.policies.human"),
         ServiceSpec("planner", "services.planner"),
+        ServiceSpec("console", "services.console"),
     ),
 )
 

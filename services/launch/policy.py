@@ -12,6 +12,7 @@ from protocol.bus import Bus
 from protocol.errors import TorcError
 from services.launch import flags
 from services.launch.episode import BAD_INPUT
+from services.launch.secure import add_secure_arg
 from services.launch.status import live_services
 from services.launch.up import DEFAULT_CONNECT, DEFAULT_NS
 
@@ -46,6 +47,7 @@ def add_policy_args(parser: argparse.ArgumentParser) -> None:
             "--ns", type=flags.name, default=DEFAULT_NS,
             help=f"cell namespace (default {DEFAULT_NS})",
         )  # fmt: skip
+        add_secure_arg(sub)
 
 
 def cmd_policy(args: argparse.Namespace) -> int:
@@ -56,7 +58,7 @@ def cmd_policy(args: argparse.Namespace) -> int:
         policy (unknown or not running), which leaves the active one as it was.
     """
     try:
-        with flags.connect(args.connect, "policy") as bus:
+        with flags.connect(args.connect, "policy", args.secure) as bus:
             if args.action == "list":
                 print(format_policies(live_policies(bus, args.ns), active_policy(bus, args.ns)))
                 return 0

@@ -81,8 +81,11 @@ def service_status(
     rows = []
     for n, service, instance in live:
         answer = answers[(n, service)].get(instance)
+        silent = f"no health reply within {timeout_s:.1f} s"
         if answer is None:
-            answer = answers[(n, service)].get("", f"no health reply within {timeout_s:.1f} s")
+            answer = answers[(n, service)].get("", silent)
+        if answer == ZENOH_TIMEOUT:  # Zenoh's own words for the same condition
+            answer = silent
         if isinstance(answer, HealthReply):
             rows.append(
                 ServiceStatus(
@@ -104,6 +107,9 @@ def _ask_health(bus: Bus, key: str, timeout_s: float):
         timeout=timeout_s,
         **RELIABLE,
     )
+
+
+ZENOH_TIMEOUT = "Timeout"  # the error text of a Zenoh query that got no reply in time
 
 
 def _collect(replies) -> dict[str, HealthReply | str]:

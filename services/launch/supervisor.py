@@ -65,6 +65,8 @@ class Supervisor:
             restarts); None: the services inherit the launcher's stdout/stderr.
         env: environment variables set for the services on top of the launcher's.
         on_event: called with each launcher message (restarts); default prints to stderr.
+        secure: a host folder of ``torc secure init``, passed to every service as
+            ``--secure`` (each logs in as its own role); None: plain TCP.
     """
 
     def __init__(
@@ -75,8 +77,10 @@ class Supervisor:
         log_dir: Path | None = None,
         env: dict[str, str] | None = None,
         on_event: Callable[[str], None] | None = None,
+        secure: str | None = None,
     ) -> None:
         self.manifest = manifest
+        self.secure = str(Path(secure).resolve()) if secure is not None else None  # cwd differs
         self.connect = connect
         self.keys = Keys(ns)
         self.log_dir = Path(log_dir) if log_dir is not None else None
@@ -114,6 +118,7 @@ class Supervisor:
             self.keys.ns,
             "--instance",
             instance,
+            *(["--secure", self.secure] if self.secure is not None else []),
             *spec.args,
         ]
 
@@ -203,7 +208,7 @@ class Supervisor:
         """
         expected = {self.keys.alive(s.spec.name, s.instance): s for s in self._slots}
         deadline = time.monotonic() + timeout_s
-        with Bus.connect(self.connect, "launcher") as bus:
+        with Bus.connect(self.connect, "launcher", secure=self.secure) as bus:
             while True:
                 live = set(bus.alive(self.keys.alive_all(), timeout_s=1.0))
                 missing = [slot for key, slot in expected.items() if key not in live]

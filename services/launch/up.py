@@ -14,8 +14,11 @@ from protocol.bus import Bus, open_session, router_config
 from protocol.errors import TorcError
 from protocol.keys import check_name
 from protocol.router import Router
+from protocol.secure import secure_router_config, tls_endpoint
+from services.console.launch import add_console_args, args_of, with_console
 from services.launch import flags
 from services.launch.manifest import Manifest, check_modules, load_manifest
+from services.launch.secure import add_secure_arg
 from services.launch.status import HEALTH_TIMEOUT_S, format_status, service_status
 from services.launch.supervisor import REPO_ROOT, Supervisor
 from services.vlm_gateway.config import add_vlm_args, vlm_flags, with_vlm_flags
@@ -95,7 +98,9 @@ def add_up_args(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_READY_TIMEOUT_S,
         help=f"how long to wait for every service [s] (default {DEFAULT_READY_TIMEOUT_S:g})",
     )
+    add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
+    add_secure_arg(parser)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -111,6 +116,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         check_name(args.ns, "namespace")
         manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
         check_modules(manifest, [str(REPO_ROOT), *sys.path])
+        manifest, console = with_console(manifest, *args_of(args))
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -119,13 +125,13 @@ def cmd_up(args: argparse.Namespace) -> int:
         router = None
         try:
             if args.connect is None:
-                router = Router(args.port, args.host)
+                router = Router(args.port, args.host, secure=args.secure)
                 connect = router.endpoint.replace("0.0.0.0", "127.0.0.1")
                 _say(f"[launcher] router listening on {router.endpoint}")
             else:
                 connect = args.connect
-                flags.connect(connect, "launcher").close()  # before starting anything
-            return _run(manifest, connect, args, log_dir, stop)
+                flags.connect(connect, "launcher", args.secure).close()  # before starting
+            return _run(manifest, connect, args, log_dir, stop, console)
         except TorcError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
@@ -141,8 +147,9 @@ def _run(
     args: argparse.Namespace,
     log_dir: Path | None,
     stop: threading.Event,
+    console: str = "",
 ) -> int:
-    supervisor = Supervisor(manifest, connect, args.ns, log_dir)
+    supervisor = Supervisor(manifest, connect, args.ns, log_dir, secure=args.secure)
     try:
         supervisor.start()
         n = len(supervisor.instances())
@@ -151,8 +158,10 @@ def _run(
         supervisor.wait_ready(args.ready_timeout, cancel=stop)
         if stop.is_set():
             return 130
-        with Bus.connect(connect, "launcher") as bus:
+        with Bus.connect(connect, "launcher", secure=args.secure) as bus:
             _say(format_status(service_status(bus, args.ns)))
+        if console:
+            _say(f"[launcher] console: {console}")
         _say(f"[launcher] all services up on {connect}; Ctrl-C stops them")
         stop.wait()
         return 0
@@ -181,13 +190,14 @@ def add_status_args(parser: argparse.ArgumentParser) -> None:
         default=HEALTH_TIMEOUT_S,
         help=f"wait for health replies [s] (default {HEALTH_TIMEOUT_S:g})",
     )
+    add_secure_arg(parser)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
     """Print a table of the live services and their health (the planner's with its active
     policy). Returns the exit code."""
     try:
-        with flags.connect(args.connect, "status") as bus:
+        with flags.connect(args.connect, "status", args.secure) as bus:
             rows = service_status(bus, args.ns, args.timeout)
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -207,18 +217,25 @@ def add_router_args(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_CONNECT,
         help=f"endpoint to listen on (default {DEFAULT_CONNECT}; tcp/0.0.0.0:PORT for others)",
     )
+    add_secure_arg(parser)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
     """Run a Zenoh router until SIGINT/SIGTERM. Returns the exit code."""
     with stop_on_signals() as stop:
         try:
-            session = open_session(router_config(args.listen), "router")
+            cfg = (
+                router_config(args.listen)
+                if args.secure is None
+                else secure_router_config(args.listen, args.secure)
+            )
+            session = open_session(cfg, "router")
         except TorcError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         try:
-            _say(f"[router] listening on {args.listen}; Ctrl-C stops it")
+            where = args.listen if args.secure is None else tls_endpoint(args.listen) + " (secured)"
+            _say(f"[router] listening on {where}; Ctrl-C stops it")
             stop.wait()
         finally:
             session.close()

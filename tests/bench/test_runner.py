@@ -100,8 +100,10 @@ def test_a_folder_without_code_fingerprints_is_not_resumed_by_any_code(tmp_path:
         _check_resume(BenchPlan(("random",), 1, (), tmp_path, 1), "aaaa", {})
 
 
-def bench(scenes: Path, out: Path, trials: int) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "services.launch.cli", "bench", "--policies", "random,oracle",
+def bench(
+    scenes: Path, out: Path, trials: int, policies: str = "random,oracle"
+) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "services.launch.cli", "bench", "--policies", policies,
            "--trials", str(trials), "--scenes", str(scenes), "--out", str(out), "--cells", "2",
            "--max-picks", "6"]  # fmt: skip
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
@@ -109,14 +111,19 @@ def bench(scenes: Path, out: Path, trials: int) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
-    """2 scenes x RANDOM and ORACLE: one trial, then two: the second run only adds trial 1."""
+    """2 scenes x RANDOM and ORACLE: one trial, then two: the second run only adds trial 1.
+    VLM-SELECT, asked for too, is skipped with its reason: no VLM backend is configured."""
     scenes = tmp_path / "scenes"
     scenes.mkdir()
     for path in find_scenes(None, 2):
         shutil.copy(path, scenes / path.name)
     out = tmp_path / "run"
-    first = bench(scenes, out, trials=1)
+    first = bench(scenes, out, trials=1, policies="random,vlm_select,oracle")
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    assert (
+        "skipping policy 'vlm_select': the VLM gateway is not ready (backend 'none')"
+        in first.stdout + first.stderr
+    )
     lines = (out / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 4
     for name in ("report.html", "success_rate.png", "picks.png", "compute_time.png"):

@@ -81,7 +81,7 @@ def test_follow_episode_passes_on_only_its_own_events_and_waits_for_the_last():
 )
 def test_exit_code_says_success_failure_or_bad_input(monkeypatch, capsys, outcome, code, says):
     """0 when the target is retrieved, 1 on failure, 2 when the planner refuses the request."""
-    monkeypatch.setattr(flags, "connect", lambda at, what: FakeBus(outcome))
+    monkeypatch.setattr(flags, "connect", lambda at, what, secure=None: FakeBus(outcome))
     argv = ["episode", "--scene", "demo", "--policy", "random", "--connect", "tcp/h:1"]
     assert main(argv) == code
     captured = capsys.readouterr()

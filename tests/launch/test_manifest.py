@@ -27,7 +27,8 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 
 def test_default_manifest_start_order():
-    """The default manifest starts sim first and the planner last, the policies before it."""
+    """The default manifest starts sim first, the policies before the planner, the console
+    last."""
     names = [s.name for s in DEFAULT_MANIFEST.services]
     assert names == [
         "sim",
@@ -41,7 +42,9 @@ def test_default_manifest_start_order():
         "policy/vlm_select",
         "policy/vlm_grasps",
         "policy/vlm_fixes_dg",
+        "policy/human",
         "planner",
+        "console",
     ]
     assert DEFAULT_MANIFEST.spec("policy/random").module == "services.planner.policies.random"
 

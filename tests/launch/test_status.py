@@ -93,3 +93,31 @@ def test_cmd_status_prints_table(cells, router, capsys):
     assert code == 0
     assert lines[1].split()[:3] == ["cellB", "echo", "echo-0"]
     assert lines[1].split()[-1] == "0.1.0"
+
+
+def test_a_health_endpoint_that_does_not_answer_in_time_reads_like_a_missing_one(router):
+    """A service whose health handler is stuck gets Zenoh's "Timeout" error; the table says it
+    in the same words as for a token without a health endpoint, one wording per condition."""
+    import threading
+
+    from protocol import keys as K
+    from protocol import messages as m
+
+    release = threading.Event()
+
+    def stuck(_req: m.HealthRequest) -> m.HealthReply:
+        release.wait(5.0)
+        raise RuntimeError("released")
+
+    server = Bus.connect(router.endpoint, "stuck")
+    server.serve(Keys("cellS").endpoint("stuck", K.HEALTH), m.HealthRequest, stuck, control=True)
+    server.declare_alive(Keys("cellS").alive("stuck", "s-0"))
+    client = Bus.connect(router.endpoint, "status")
+    try:
+        client.wait_alive(Keys("cellS").alive("stuck", "s-0"), timeout_s=5.0)
+        (row,) = service_status(client, "cellS", timeout_s=0.5)
+        assert row.error == "no health reply within 0.5 s"
+    finally:
+        release.set()
+        client.close()
+        server.close()
