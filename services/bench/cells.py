@@ -24,11 +24,20 @@ from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.manifest import Manifest
 from services.launch.supervisor import Supervisor
+from services.planner.config import Timeouts
 from services.record.sink import RecordTopic, info_of
 from services.sim.service import SCENE_DIR
 from services.sim.variation import with_sim_flags
 
-EPISODE_TIMEOUT_S = 1800.0
+EPISODE_TIMEOUT_S = 1800.0  # an episode of a policy that answers by itself [s]
+
+
+def episode_timeout_s(job: EpisodeJob) -> float:
+    """How long the bench waits for `job`'s episode [s]: a HUMAN episode also gets the
+    person's longest answer time at every pick, so a slow expert is never cut off."""
+    if job.policy != K.HUMAN:
+        return EPISODE_TIMEOUT_S
+    return EPISODE_TIMEOUT_S + job.max_picks * Timeouts().human_select_s
 
 
 @dataclass(frozen=True)
@@ -236,10 +245,10 @@ class CellPool:
         key = K.Keys(ns).endpoint(K.PLANNER, K.PLANNER_RUN)
         try:
             if self._records is None or self.record_dir is None:
-                return bus.call(key, request, m.EpisodeResult, EPISODE_TIMEOUT_S), ""
+                return bus.call(key, request, m.EpisodeResult, episode_timeout_s(job)), ""
             path = self.record_dir / f"{job.episode_id}.mcap"
             with self._records.recording(job.episode_id, path, info_of(request, ns)) as file:
-                result = bus.call(key, request, m.EpisodeResult, EPISODE_TIMEOUT_S)
+                result = bus.call(key, request, m.EpisodeResult, episode_timeout_s(job))
                 file.wait_last()
             return result, ""
         except TorcError as exc:
