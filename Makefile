@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup browser demo test lint bench-bus clean
+.PHONY: setup browser demo test test-hosts lint bench-bus clean
 
 setup: $(STAMP)
 
@@ -39,6 +39,12 @@ browser:
 
 test: lint browser
 	$(BIN)/python -m pytest -q
+
+# Two hosts for real (root): network namespaces, a secured router, the robot-PC and
+# GPU-server manifests, an episode across them with the link cut for 5 s. `make test`
+# runs these too; this target runs them alone.
+test-hosts: setup
+	$(BIN)/python -m pytest -q tests/security/test_two_host_episode.py tests/security/test_two_hosts.py
 
 bench-bus: setup
 	$(BIN)/python -m benchmarks.bus_roundtrip

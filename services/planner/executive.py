@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -43,6 +44,9 @@ from services.planner.step_picture import (
     grasp_pixels,
     step_view,
 )
+
+log = logging.getLogger("torc.executive")
+STALL_LOG_S = 5.0  # a call slower than this is logged: a busy service or a stalled link [s]
 
 
 class Client(Protocol):
@@ -102,7 +106,13 @@ class Executive:
                 st.epochs.check(epoch_of or service, stamp)  # raises from within the except
             raise
         finally:
-            times[service] = times.get(service, 0.0) + time.perf_counter() - t0
+            took_s = time.perf_counter() - t0
+            times[service] = times.get(service, 0.0) + took_s
+            if took_s > STALL_LOG_S:
+                log.warning(
+                    "episode %s: %s took %.1f s (limit %.0f s): a slow service or a stalled link",
+                    st.request.episode_id, key, took_s, timeout_s,
+                )  # fmt: skip
         st.epochs.check(epoch_of or service, epoch)
         return reply
 

@@ -275,3 +275,21 @@ def test_unchanged_epochs_are_recorded_and_the_episode_succeeds():
     assert result.success and result.reason == "target_picked" and result.picks == 2
     assert sorted(cell.epochs) == ["grasp", "motion", "perception", "policy/random", "sim"]
     assert all(e.endswith("-first") for e in cell.epochs.values())
+
+
+def test_a_slow_call_is_logged_with_its_key_and_time(monkeypatch, caplog):
+    """A call slower than STALL_LOG_S (a busy service or a stalled link) leaves a warning
+    naming the episode, the key and the time; quick calls leave none."""
+    import logging
+
+    import services.planner.executive as executive
+
+    cell = ScriptedCell([{1, 2}])
+    with caplog.at_level(logging.WARNING, logger="torc.executive"):
+        run(cell)
+    assert not caplog.records
+    monkeypatch.setattr(executive, "STALL_LOG_S", 0.0)
+    with caplog.at_level(logging.WARNING, logger="torc.executive"):
+        run(cell)
+    texts = [r.getMessage() for r in caplog.records]
+    assert any(t.startswith("episode e: torc/t/sim/observe took ") for t in texts), texts
