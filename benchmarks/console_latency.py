@@ -31,7 +31,7 @@ from protocol import messages as m
 from protocol.bus import Bus
 from protocol.router import Router
 from services.launch.demo import free_port
-from services.launch.manifest import Manifest, ServiceSpec
+from services.launch.manifest import Manifest, ServiceSpec, lean_cell
 from services.launch.supervisor import Supervisor
 
 NS = "latency"
@@ -46,17 +46,8 @@ def cpu_s(pid: int) -> float:
 
 
 def manifest(port: int) -> Manifest:
-    return Manifest(
-        name="console_latency",
-        services=(
-            ServiceSpec("sim", "services.sim"),
-            ServiceSpec("perception", "services.perception"),
-            ServiceSpec("grasp", "services.grasp"),
-            ServiceSpec("motion", "services.motion"),
-            ServiceSpec("policy/random", "services.planner.policies.random"),
-            ServiceSpec("planner", "services.planner"),
-            ServiceSpec("console", "services.console", ("--port", str(port))),
-        ),
+    return lean_cell(
+        "console_latency", ServiceSpec("console", "services.console", ("--port", str(port)))
     )
 
 

@@ -35,23 +35,13 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.bus import Bus
 from protocol.errors import TorcError
-from services.launch.manifest import Manifest, ServiceSpec
+from services.launch.manifest import lean_cell
 from services.launch.status import service_status
 from services.launch.supervisor import REPO_ROOT, Supervisor
 
 NS = "faults"
 KILLED = ("sim", "perception", "grasp", "motion", "policy/random")
-CELL = Manifest(
-    name="fault_recovery",
-    services=(
-        ServiceSpec("sim", "services.sim"),
-        ServiceSpec("perception", "services.perception"),
-        ServiceSpec("grasp", "services.grasp"),
-        ServiceSpec("motion", "services.motion"),
-        ServiceSpec("policy/random", "services.planner.policies.random"),
-        ServiceSpec("planner", "services.planner", args=("--no-snapshots",)),
-    ),
-)
+CELL = lean_cell("fault_recovery", planner_args=("--no-snapshots",))
 
 
 def free_port() -> int:

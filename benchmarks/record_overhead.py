@@ -32,23 +32,13 @@ from protocol.bus import Bus
 from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.episode import follow_episode
-from services.launch.manifest import Manifest, ServiceSpec
+from services.launch.manifest import lean_cell
 from services.launch.supervisor import Supervisor
 from services.record.sink import RecordTopic, info_of
 
 NS = "overhead"
 TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
-MANIFEST = Manifest(
-    name="record_overhead",
-    services=(
-        ServiceSpec("sim", "services.sim"),
-        ServiceSpec("perception", "services.perception"),
-        ServiceSpec("grasp", "services.grasp"),
-        ServiceSpec("motion", "services.motion"),
-        ServiceSpec("policy/random", "services.planner.policies.random"),
-        ServiceSpec("planner", "services.planner", args=("--policy", "random")),
-    ),
-)
+MANIFEST = lean_cell("record_overhead", planner_args=("--policy", "random"))
 
 
 def cpu_s(pids: dict[str, int]) -> dict[str, float]:

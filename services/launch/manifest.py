@@ -156,6 +156,21 @@ DEFAULT_MANIFEST = Manifest(
 )
 
 
+def lean_cell(name: str, *extra: ServiceSpec, planner_args: tuple[str, ...] = ()) -> Manifest:
+    """A small cell for benchmarks and tests: sim, perception, grasp, motion, RANDOM, then
+    `extra` (more policies, a console) and the planner with `planner_args`, in start order."""
+    core = [DEFAULT_MANIFEST.spec(n) for n in ("sim", "perception", "grasp", "motion")]
+    return Manifest(
+        name=name,
+        services=(
+            *core,
+            DEFAULT_MANIFEST.spec("policy/random"),
+            *extra,
+            ServiceSpec("planner", "services.planner", args=planner_args),
+        ),
+    )
+
+
 def parse_manifest(data: dict[str, Any], source: str = "<manifest>") -> Manifest:
     """Build a manifest from parsed TOML, naming the bad entry on any error.
 

@@ -15,7 +15,7 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.bus import Bus
 from protocol.router import Router
-from services.launch.manifest import Manifest, ServiceSpec
+from services.launch.manifest import Manifest, ServiceSpec, lean_cell
 from services.launch.supervisor import REPO_ROOT, Supervisor
 from services.record.mcap_file import read_recording
 from tests.conftest import free_port
@@ -27,17 +27,7 @@ CONSOLE_NS = "replayconsole"  # a console alone in a cell of its own, fed only b
 CHROMIUM = Path("/usr/bin/chromium")
 SHOTS = REPO_ROOT / "out" / "console"
 
-MANIFEST = Manifest(
-    name="record",
-    services=(
-        ServiceSpec("sim", "services.sim"),
-        ServiceSpec("perception", "services.perception"),
-        ServiceSpec("grasp", "services.grasp"),
-        ServiceSpec("motion", "services.motion"),
-        ServiceSpec("policy/random", "services.planner.policies.random"),
-        ServiceSpec("planner", "services.planner", args=("--policy", "random")),
-    ),
-)
+MANIFEST = lean_cell("record", planner_args=("--policy", "random"))
 
 
 @pytest.fixture(scope="module")

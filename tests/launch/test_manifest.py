@@ -152,3 +152,13 @@ def test_check_modules_names_missing_module():
     with pytest.raises(ConfigError, match=r"ghost \(tests.launch.no_such_service\)") as err:
         check_modules(manifest)
     assert err.value.evidence["missing"] == ["ghost", "pkg"]
+
+
+def test_a_lean_cell_has_the_core_services_random_the_extras_and_the_planner_last():
+    from services.launch.manifest import ServiceSpec, lean_cell
+
+    cell = lean_cell("t", ServiceSpec("console", "services.console"), planner_args=("--x",))
+    assert [s.name for s in cell.services] == [
+        "sim", "perception", "grasp", "motion", "policy/random", "console", "planner",
+    ]  # fmt: skip
+    assert cell.services[-1].args == ("--x",)
