@@ -390,7 +390,9 @@ class Bus:
         if ok or raw or key not in self._answered:
             return ok, raw, stamp, 0.0
         lost = time.perf_counter()
-        log.warning("no route to %s, which answered before: waiting up to %.1f s", key, timeout_s)
+        if start + timeout_s - lost > ROUTE_RETRY_S:  # else no time to wait: say nothing
+            left = start + timeout_s - lost
+            log.warning("no route to %s, which answered before: waiting up to %.1f s", key, left)
         while (left := start + timeout_s - time.perf_counter()) > ROUTE_RETRY_S:
             time.sleep(ROUTE_RETRY_S)
             asked = time.perf_counter()
