@@ -23,6 +23,7 @@ from services.bench.runner import (
     find_scenes,
 )
 from services.launch.cli import main
+from services.record.mcap_file import read_recording
 from services.sim.generator import GENERATOR_VERSION
 from services.sim.service import SCENE_DIR
 
@@ -101,18 +102,19 @@ def test_a_folder_without_code_fingerprints_is_not_resumed_by_any_code(tmp_path:
 
 
 def bench(
-    scenes: Path, out: Path, trials: int, policies: str = "random,oracle"
+    scenes: Path, out: Path, trials: int, policies: str = "random,oracle", *more: str
 ) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "services.launch.cli", "bench", "--policies", policies,
            "--trials", str(trials), "--scenes", str(scenes), "--out", str(out), "--cells", "2",
-           "--max-picks", "6"]  # fmt: skip
+           "--max-picks", "6", *more]  # fmt: skip
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
 
 
 @pytest.mark.slow
 def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
     """2 scenes x RANDOM and ORACLE: one trial, then two: the second run only adds trial 1.
-    VLM-SELECT, asked for too, is skipped with its reason: no VLM backend is configured."""
+    VLM-SELECT, asked for too, is skipped with its reason: no VLM backend is configured.
+    The second run records (`--record`): one complete MCAP file per episode it ran."""
     scenes = tmp_path / "scenes"
     scenes.mkdir()
     for path in find_scenes(None, 2):
@@ -128,11 +130,20 @@ def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
     assert len(lines) == 4
     for name in ("report.html", "success_rate.png", "picks.png", "compute_time.png"):
         assert (out / name).stat().st_size > 0
-    second = bench(scenes, out, trials=2)
+    second = bench(scenes, out, 2, "random,oracle", "--record")
     assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-2000:]
     assert "4 already in" in second.stdout + second.stderr
     again = (out / "episodes.jsonl").read_text().splitlines()
     assert again[:4] == lines and len(again) == 8
+    # --record: one complete recording per episode of this run, its result the recorded one
+    recordings = sorted((out / "recordings").glob("*.mcap"))
+    assert len(recordings) == 4, recordings
+    for path in recordings:
+        rec = read_recording(path)
+        assert rec.complete, path
+        (result,) = rec.of_type("torc.EpisodeResult", "reply")
+        assert result.key.endswith("/planner/run_episode")
+        assert rec.of_type("torc.StepEvent", "publication")
     records = load_records(out / "episodes.jsonl")
     assert {(r.policy, r.trial) for r in records} == {
         (p, t) for p in ("random", "oracle") for t in (0, 1)
