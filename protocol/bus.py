@@ -308,15 +308,27 @@ class Bus:
 
     # ------------------------------------------------------------ calling
 
-    def call(self, key: str, request: Any, reply_type: type[Rep], timeout_s: float) -> Rep:
+    def call(
+        self,
+        key: str,
+        request: Any,
+        reply_type: type[Rep],
+        timeout_s: float,
+        route_wait_s: float | None = None,
+    ) -> Rep:
         """Send `request` to the queryable on `key` and wait for its typed reply.
 
         Raises: as `call_with_epoch`.
         """
-        return self.call_with_epoch(key, request, reply_type, timeout_s)[0]
+        return self.call_with_epoch(key, request, reply_type, timeout_s, route_wait_s)[0]
 
     def call_with_epoch(
-        self, key: str, request: Any, reply_type: type[Rep], timeout_s: float
+        self,
+        key: str,
+        request: Any,
+        reply_type: type[Rep],
+        timeout_s: float,
+        route_wait_s: float | None = None,
     ) -> tuple[Rep, str]:
         """`call`, also returning the epoch of the process that answered ("" if it sent none).
 
@@ -324,8 +336,9 @@ class Bus:
 
         A key that answered before on this bus and now has no route (the link to its host
         is down, or its process is restarting) is asked again every `ROUTE_RETRY_S` until
-        `timeout_s` is spent; no process received the request meanwhile, so resending it is
-        safe. A key that never answered fails at once: nothing was started to serve it.
+        `timeout_s` is spent (or, given, `route_wait_s` after the route went); no process
+        received the request meanwhile, so resending it is safe. A key that never answered
+        fails at once: nothing was started to serve it.
 
         Raises:
             ServiceUnavailable: nothing serves `key` (not started), or the link to it was
@@ -337,7 +350,9 @@ class Bus:
         tap: Tap | None = getattr(self._tap, "fn", None)
         sent_ns = time.time_ns() if tap is not None else 0
         start = time.perf_counter()
-        ok, raw, stamp, no_route_s = self._get_waiting_for_route(key, payload, timeout_s)
+        ok, raw, stamp, no_route_s = self._get_waiting_for_route(
+            key, payload, timeout_s, route_wait_s
+        )
         if ok or raw:
             self._answered.add(key)
         if tap is not None:
@@ -380,7 +395,7 @@ class Bus:
         )
 
     def _get_waiting_for_route(
-        self, key: str, payload: bytes, timeout_s: float
+        self, key: str, payload: bytes, timeout_s: float, route_wait_s: float | None = None
     ) -> tuple[bool, bytes, bytes, float]:
         """`_get`, asking again while a key that answered before has no route (see
         `call_with_epoch`); also returns for how long it had none at the end [s] (0 when a
@@ -390,13 +405,17 @@ class Bus:
         if ok or raw or key not in self._answered:
             return ok, raw, stamp, 0.0
         lost = time.perf_counter()
-        if start + timeout_s - lost > ROUTE_RETRY_S:  # else no time to wait: say nothing
-            left = start + timeout_s - lost
-            log.warning("no route to %s, which answered before: waiting up to %.1f s", key, left)
-        while (left := start + timeout_s - time.perf_counter()) > ROUTE_RETRY_S:
+        end = start + timeout_s
+        if route_wait_s is not None:
+            end = min(end, lost + route_wait_s)
+        if end - lost > ROUTE_RETRY_S:  # else no time to wait: say nothing
+            log.warning(
+                "no route to %s, which answered before: waiting up to %.1f s", key, end - lost
+            )
+        while end - time.perf_counter() > ROUTE_RETRY_S:
             time.sleep(ROUTE_RETRY_S)
             asked = time.perf_counter()
-            ok, raw, stamp = self._get(key, payload, left - ROUTE_RETRY_S)
+            ok, raw, stamp = self._get(key, payload, max(start + timeout_s - asked, 1e-3))
             if ok or raw or time.perf_counter() - asked > ROUTE_RETRY_S:  # routed again
                 log.warning("%s has a route again after %.1f s", key, asked - lost)
                 return ok, raw, stamp, 0.0

@@ -38,6 +38,7 @@ POLICY_SELECT = "select"
 HUMAN = "human"  # the HUMAN policy's name; its service is ``policy/human``
 HUMAN_PROMPT, HUMAN_PENDING, HUMAN_ANSWER = "prompt", "pending", "answer"
 CONSOLE = "console"  # the web console (a viewer with controls)
+CELL = "cell"  # a benchmark cell a host announces (`torc cell`): health only
 VLM_GENERATE = "generate"
 
 

@@ -31,9 +31,10 @@ from protocol.errors import ConfigError
 CA_FILE, CERT_FILE, KEY_FILE = "ca.pem", "cert.pem", "key.pem"
 ROUTER_FILE, USERS_FILE, CLIENTS_DIR = "router.json5", "users.txt", "clients"
 
-OPERATOR = "operator"  # the torc commands: status, episode, policy, replay, up's launcher
+OPERATOR = "operator"  # the torc commands: status, episode, policy, up's launcher
 BENCH = "bench"  # `torc bench`: the operator's rights plus sim/state and sim/scene
 VIEWER = "viewer"  # a display: step events and liveliness only
+REPLAY = "replay"  # `torc replay`: the operator's rights plus republishing recorded step events
 
 # The bus names the torc commands connect with (`Bus.connect(..., service=...)`) -> role.
 COMMAND_ROLES = {
@@ -41,7 +42,7 @@ COMMAND_ROLES = {
     "status": OPERATOR,
     "policy": OPERATOR,
     "episode": OPERATOR,
-    "replay": OPERATOR,
+    "replay": REPLAY,
     "demo": OPERATOR,
     "bench": BENCH,
 }

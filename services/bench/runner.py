@@ -26,6 +26,7 @@ import mujoco
 from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import ConfigError, TorcError
+from services.bench.announce import CellInfo
 from services.bench.cells import CellPool, EpisodeJob, bench_manifest
 from services.bench.fingerprint import code_fingerprint, file_hash
 from services.bench.progress import Progress, hms
@@ -41,7 +42,9 @@ from services.bench.report import markdown_summary, write_report
 from services.common.service import VERSION
 from services.console.launch import DEFAULT_PORT as CONSOLE_PORT
 from services.console.launch import with_console, without
+from services.launch import flags
 from services.launch.manifest import Manifest, load_manifest
+from services.launch.secure import add_secure_arg
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
 from services.planner.policies.oracle import reference_pick_count
 from services.sim.perturb import BENCH_SHIFT_M, BENCH_YAW_DEG
@@ -90,6 +93,12 @@ class BenchPlan:
         vlm_model: the gateway's model ("" for the backend's default).
         record: record each episode to ``<out_dir>/recordings/<episode id>.mcap``
             (`torc replay` plays one back).
+        connect: join this router instead of starting one; cells that hosts announce on
+            it (`torc cell`) run episodes too.
+        listen: the router started here listens on this endpoint (e.g. tcp/0.0.0.0:7447)
+            and hosts' cells may join it; None: a loopback router for this run's cells only.
+        secure: a host folder of ``torc secure init``: TLS and this host's logins.
+        console_port: the console's port for HUMAN episodes.
     """
 
     policies: tuple[str, ...]
@@ -106,6 +115,16 @@ class BenchPlan:
     vlm_backend: str = "none"
     vlm_model: str = ""
     record: bool = False
+    connect: str | None = None
+    listen: str | None = None
+    secure: str | None = None
+    console_port: int = CONSOLE_PORT
+
+    @property
+    def hosts_join(self) -> bool:
+        """Whether cells other hosts announce may run this plan's episodes (never for
+        HUMAN: one expert at this host's console answers the episodes one by one)."""
+        return (self.connect or self.listen) is not None and K.HUMAN not in self.policies
 
     @property
     def sim_flags(self) -> tuple[str, ...]:
@@ -251,7 +270,8 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
     plan.out_dir.mkdir(parents=True, exist_ok=True)
     code = code_fingerprint()
     scene_dir = scene_folder(plan.scene_paths)
-    _check_resume(plan, code, {p.stem: file_hash(p) for p in plan.scene_paths})
+    hashes = {p.stem: file_hash(p) for p in plan.scene_paths}
+    _check_resume(plan, code, hashes)
     if drop_torn_tail(plan.jsonl):
         log(f"[bench] cut a torn last line from {plan.jsonl} (an interrupted write)")
     scenes = [load_scene(p) for p in plan.scene_paths]
@@ -269,7 +289,9 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         f"[bench] {len(scenes)} scenes x {plan.trials} trials x {len(plan.policies)} policies "
         f"= {len(jobs)} episodes; {len(jobs) - len(todo)} already in {plan.jsonl}, "
         f"{len(todo)} to run in {plan.cells} cell(s)"
+        + (" and the cells other hosts announce" if plan.hosts_join else "")
     )
+    where = ""  # the other hosts' cells this run used, for the report's notes
     if todo:
         versions = {
             "torc": VERSION, "mujoco": mujoco.__version__, "git": _git_commit(), "code": code,
@@ -282,10 +304,21 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         cell_manifest = bench_manifest(manifest, plan.sim_flags, scene_dir)
         if not human:
             cell_manifest = without(cell_manifest, K.policy_service(K.HUMAN))
-        cell_manifest, console = with_console(cell_manifest, CONSOLE_PORT, human)
+        cell_manifest, console = with_console(cell_manifest, plan.console_port, human)
         recordings = plan.out_dir / "recordings" if plan.record else None
-        with CellPool(cells, cell_manifest, plan.out_dir / "logs", record_dir=recordings) as pool:
+
+        def admit(cell: CellInfo) -> str:
+            return cell.mismatch(code, plan.sim_flags, hashes, plan.policies)
+
+        pool = CellPool(
+            cells, cell_manifest, plan.out_dir / "logs", record_dir=recordings,
+            connect=plan.connect, listen=_host_port(plan.listen), secure=plan.secure,
+            admit=admit if plan.hosts_join else None, log=log,
+        )  # fmt: skip
+        with pool:
             log(f"[bench] {cells} cell(s) up in {time.monotonic() - t0:.0f} s")
+            if plan.hosts_join:
+                log(f"[bench] cells of other hosts join with `torc cell --connect {_public(pool)}`")
             if console:
                 log(f"[bench] HUMAN episodes: choose each object at {console}")
             ready = check_policies(pool, plan.policies, log)
@@ -294,6 +327,7 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
             progress = Progress(wanted, wanted - len(todo), (j.policy for j in todo), cells)
 
             attempts: Counter[EpisodeJob] = Counter()
+            used: dict[str, str] = {}  # namespace -> its host ("" here) of every cell used
 
             def on_done(job: EpisodeJob, result: m.EpisodeResult | None, error: str, ns: str):
                 """Record the episode; True (run it again) after a first infrastructure error."""
@@ -308,6 +342,8 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
                     text = f"{name}: not recorded, the cell failed: {error}"
                     progress.episode(text, False, job.policy, error=True)
                     return False
+                progress.cells = len(pool.cells)
+                used[ns] = next((c.host for c in pool.cells if c.ns == ns), "")
                 v = {**versions, "generator": gen[job.scene]}
                 append_record(plan.jsonl, _record(job, result, oracle_picks[job.scene], v, ns))
                 what = "success" if result.success else f"failure ({result.reason})"
@@ -320,12 +356,14 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
             pool.run(todo, on_done, stop)
         ran = progress.ran
         log(f"[bench] this run: {ran} episodes in {hms(time.monotonic() - t0)} wall")
+        hosts = sorted({h for h in used.values() if h})
+        where = f" and {len(used) - cells} on {', '.join(hosts)}" if hosts else ""
     records = load_records(plan.jsonl)
     if not records:
         raise ConfigError("no episodes recorded; nothing to report")
     notes = [
         f"run seed {plan.seed}, pick budget {plan.max_picks}, {plan.cells} cell(s) on "
-        f"{os.cpu_count()} CPU cores",
+        f"{os.cpu_count()} CPU cores{where}",
         "computation time = perception + grasp + policy + motion planning per step "
         "(simulation and execution excluded)",
     ]
@@ -333,6 +371,19 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
     print(markdown_summary(records))
     log(f"[bench] report: {html}")
     return html
+
+
+def _host_port(endpoint: str | None) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp/HOST:PORT`` endpoint (already checked by `flags.endpoint`)."""
+    if endpoint is None:
+        return None
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def _public(pool: CellPool) -> str:
+    """The endpoint other hosts give `torc cell --connect` (HOST: this host's address)."""
+    return pool.endpoint.replace("/127.0.0.1:", "/HOST:") if pool.router else pool.endpoint
 
 
 def _reference_picks(scene: Scene) -> int | None:
@@ -381,6 +432,23 @@ def add_bench_args(parser: argparse.ArgumentParser) -> None:
         "--allow-code-change", action="store_true",
         help="resume a results folder that other code started (refused by default)",
     )  # fmt: skip
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--connect", type=flags.endpoint, default=None,
+        help="join the router at tcp/HOST:PORT (e.g. `torc router`) instead of starting "
+        "one; cells that other hosts start there with `torc cell --connect` run episodes "
+        "too (default: a loopback router for this run's cells only)",
+    )  # fmt: skip
+    where.add_argument(
+        "--listen", type=flags.endpoint, default=None,
+        help="start the run's router on this endpoint, e.g. tcp/0.0.0.0:7447, so that other "
+        "hosts' cells (`torc cell --connect tcp/THIS-HOST:7447`) join the run",
+    )  # fmt: skip
+    parser.add_argument(
+        "--console-port", type=int, default=CONSOLE_PORT,
+        help=f"port of the console for --policies human (default {CONSOLE_PORT})",
+    )  # fmt: skip
+    add_secure_arg(parser)
     add_vlm_args(parser, with_defaults=False)
 
 
@@ -388,8 +456,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmark; 0 when every episode is recorded and the report written."""
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
     try:
-        if args.trials < 1 or args.cells < 1 or (args.limit is not None and args.limit < 1):
-            raise ConfigError("--trials, --cells and --limit must be >= 1")
+        if args.trials < 1 or args.cells < 0 or (args.limit is not None and args.limit < 1):
+            raise ConfigError("--trials and --limit must be >= 1, --cells >= 0")
+        if args.cells == 0 and args.connect is None and args.listen is None:
+            raise ConfigError("--cells 0 needs --connect or --listen (cells of other hosts)")
         variation_configs(args)  # --perturb-mm, --perturb-deg: refused here, not in each cell
         # --vlm-*: given to every cell's gateway (bench_manifest keeps the gateway's args)
         manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
@@ -408,7 +478,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             perturb_mm=args.perturb_mm, perturb_deg=args.perturb_deg,
             depth_noise=args.depth_noise, allow_code_change=args.allow_code_change,
             vlm_backend=args.vlm_backend or "none", vlm_model=args.vlm_model or "",
-            record=args.record,
+            record=args.record, connect=args.connect, listen=args.listen, secure=args.secure,
+            console_port=args.console_port,
         )  # fmt: skip
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -2,7 +2,8 @@
 
 Every service process logs in with its own role (its service name, ``policy/random`` as
 ``policy-random``); the commands log in as `OPERATOR` (``torc status``, ``episode``,
-``policy``, ``replay``) or `BENCH`; a display that only watches logs in as `VIEWER`.
+``policy``), `BENCH` or `REPLAY`; a display that only watches logs in as `VIEWER`; the
+benchmark cells a host announces (``torc cell``) as `K.CELL`.
 Everything not allowed here is denied (``default_permission: deny``):
 
 - A service alone declares queryables, replies, publishes and holds liveliness tokens on
@@ -13,6 +14,8 @@ Everything not allowed here is denied (``default_permission: deny``):
   sim/execute and sim/reset, only the ORACLE policy and the bench read sim/state and
   sim/scene, the VLM policies call the gateway.
 - Subscriptions follow `SUBSCRIBES`; the viewer may only subscribe to the step events.
+- Publications on another service's keys follow `PUBLISHES`: only `torc replay` may put
+  recorded step events on the planner's events topic (for the consoles to show).
 - Every role may list liveliness tokens (``torc status``, readiness).
 
 Rules match key expressions under any namespace (``torc/*/...``). Schema: Zenoh 1.x
@@ -25,7 +28,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from protocol import keys as K
-from protocol.secure import BENCH, OPERATOR, VIEWER, role_of
+from protocol.secure import BENCH, OPERATOR, REPLAY, VIEWER, role_of
 
 _HEALTH = ("*/health", "policy/*/health")  # every service's health endpoint
 _CONTROL = (  # what the commands drive: the planner, the policies (replay, HUMAN answers)
@@ -51,6 +54,7 @@ CALLS: dict[str, tuple[str, ...]] = {
     role_of(K.policy_service("vlm_fixes_dg")): (f"{K.VLM}/**",),
     K.CONSOLE: _CONTROL,
     OPERATOR: _CONTROL,
+    REPLAY: _CONTROL,
     BENCH: (*_CONTROL, *_PRIVILEGED),
 }
 
@@ -62,12 +66,18 @@ SUBSCRIBES: dict[str, tuple[str, ...]] = {
     VIEWER: (f"{K.PLANNER}/{K.PLANNER_EVENTS}",),
 }
 
-CLIENT_ROLES = (OPERATOR, BENCH, VIEWER)
+# role -> key expressions under torc/<ns>/ of other services it may publish on.
+PUBLISHES: dict[str, tuple[str, ...]] = {
+    REPLAY: (f"{K.PLANNER}/{K.PLANNER_EVENTS}",),
+}
+
+CLIENT_ROLES = (OPERATOR, BENCH, REPLAY, VIEWER)
 
 
 def roles(services: Iterable[str]) -> list[str]:
-    """Every role of a cell running `services` (service names): one per service, then clients."""
-    return list(dict.fromkeys([*(role_of(s) for s in services), *CLIENT_ROLES]))
+    """Every role of a cell running `services` (service names): one per service, the bench
+    cell's announcement (`torc cell`), then the clients."""
+    return list(dict.fromkeys([*(role_of(s) for s in services), K.CELL, *CLIENT_ROLES]))
 
 
 def _under(exprs: Iterable[str]) -> list[str]:
@@ -104,6 +114,9 @@ def _role_rules(role: str, service: str | None) -> list[dict[str, Any]]:
             _rule(f"{role}/call-in", "ingress", ["query"], calls),
             _rule(f"{role}/call-out", "egress", ["reply"], calls),
         ]
+    puts = _under(PUBLISHES.get(role, ()))
+    if puts:
+        rules.append(_rule(f"{role}/pub-in", "ingress", ["put"], puts))
     subs = _under(SUBSCRIBES.get(role, ()))
     if subs:
         rules += [
@@ -144,7 +157,7 @@ def access_control(
             certificate of the cell's CA.
     """
     services = list(dict.fromkeys(services))
-    by_role = {role_of(s): s for s in services}
+    by_role = {role_of(s): s for s in [*services, K.CELL]}
     all_roles = roles(services)
     rules = _common_rules()
     subjects: list[dict[str, Any]] = [{"id": "all", "usernames": all_roles}]

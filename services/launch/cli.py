@@ -66,6 +66,12 @@ COMMANDS = {
         "add_bench_args",
         "run selection policies on the scene dataset; JSONL per episode, HTML report",
     ),
+    "cell": (
+        "services.bench.cell_cmd",
+        "cmd_cell",
+        "add_cell_args",
+        "start benchmark cells on this host that join a `torc bench --listen|--connect` run",
+    ),
     "vlm": (
         "services.vlm_gateway.cli",
         "cmd_vlm",

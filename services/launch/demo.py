@@ -18,6 +18,7 @@ from services.console.launch import add_console_args, args_of, with_console
 from services.launch import flags
 from services.launch.episode import follow_episode, format_step, summary
 from services.launch.manifest import Manifest, load_manifest
+from services.launch.secure import add_secure_arg
 from services.launch.supervisor import Supervisor
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
 from services.sim.variation import add_variation_args, sim_flags, with_sim_flags
@@ -63,6 +64,7 @@ def add_demo_args(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
+    add_secure_arg(parser)
 
 
 def scene_flags(args: argparse.Namespace) -> tuple[str, ...]:
@@ -82,8 +84,16 @@ def scene_flags(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Start a router and every service, run one episode, write pictures, print a summary."""
-    out: Path = args.out
+    """Start a router and every service, run one episode, write pictures, print a summary.
+
+    With ``--secure DIR`` the router listens on TLS with DIR's logins and access control,
+    every service logs in as its own role and the demo itself as the operator.
+
+    Returns:
+        0 when the target was retrieved, 1 when the episode failed or a service did not
+        come up, 2 on bad flags (a manifest, scene or ``--secure`` folder that does not
+        fit), 130 when interrupted.
+    """
     try:
         manifest = with_sim_flags(load_manifest(manifest_path(args.manifest)), sim_flags(args))
         manifest = with_sim_flags(manifest, scene_flags(args))
@@ -94,25 +104,39 @@ def cmd_demo(args: argparse.Namespace) -> int:
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     port = args.port or free_port()
-    with stop_on_signals() as stop, Router(port) as router:
-        sup = Supervisor(manifest, router.endpoint, args.ns, out / "logs")
+    with stop_on_signals() as stop:
         try:
-            sup.start()
-            print(f"[demo] starting {len(sup.instances())} services (logs in {out / 'logs'})")
-            sup.wait_ready(args.ready_timeout, cancel=stop)
-            if stop.is_set():
-                return 130
-            if console:
-                print(f"[demo] console: {console}", flush=True)
-            with Bus.connect(router.endpoint, "demo") as bus:
-                return _episode(bus, args, out, stop)
-        except TorcError as exc:
+            router = Router(port, secure=args.secure)
+        except TorcError as exc:  # not a host folder of `torc secure init`, port taken
             print(f"error: {exc}", file=sys.stderr)
-            return 1
-        finally:
-            sup.stop()
+            return 2 if isinstance(exc, ConfigError) else 1
+        with router:
+            return _run(manifest, router.endpoint, args, console, stop)
+
+
+def _run(
+    manifest: Manifest, endpoint: str, args: argparse.Namespace, console: str, stop: threading.Event
+) -> int:
+    """Start the services on the router at `endpoint`, run the episode, stop the services."""
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    sup = Supervisor(manifest, endpoint, args.ns, out / "logs", secure=args.secure)
+    try:
+        sup.start()
+        print(f"[demo] starting {len(sup.instances())} services (logs in {out / 'logs'})")
+        sup.wait_ready(args.ready_timeout, cancel=stop)
+        if stop.is_set():
+            return 130
+        if console:
+            print(f"[demo] console: {console}", flush=True)
+        with Bus.connect(endpoint, "demo", secure=args.secure) as bus:
+            return _episode(bus, args, out, stop)
+    except TorcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        sup.stop()
 
 
 def _episode(bus: Bus, args: argparse.Namespace, out: Path, stop: threading.Event) -> int:

@@ -28,6 +28,7 @@ from protocol.errors import ConfigError, DecodeError, NotFound, TorcError
 from services.launch import flags
 from services.launch.episode import BAD_INPUT, format_step
 from services.launch.policy import live_policies
+from services.launch.secure import add_secure_arg
 from services.launch.up import DEFAULT_CONNECT, DEFAULT_NS, stop_on_signals
 from services.record.mcap_file import Recorded, Recording, read_recording
 
@@ -69,6 +70,7 @@ def add_replay_args(parser: argparse.ArgumentParser) -> None:
         "--ns", type=flags.name, default=DEFAULT_NS,
         help=f"cell namespace to replay onto (default {DEFAULT_NS})",
     )  # fmt: skip
+    add_secure_arg(parser)
 
 
 def describe(rec: Recording) -> str:
@@ -193,7 +195,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             raise ConfigError("--step K needs --policy NAME (the policy to ask about step K)")
         rec = read_recording(args.file)
         print(describe(rec), flush=True)
-        with stop_on_signals() as stop, flags.connect(args.connect, "replay") as bus:
+        with stop_on_signals() as stop, flags.connect(args.connect, "replay", args.secure) as bus:
             if args.policy is not None:
                 differ = compare(bus, rec, args.ns, args.policy, args.step)
                 print(f"[replay] {args.policy} chose differently in {differ} of the asked steps")

@@ -152,8 +152,13 @@ class RecordTopic:
     def __init__(self, bus: Any, namespaces: Iterable[str]) -> None:
         self._files: dict[str, EpisodeFile] = {}
         self._lock = threading.Lock()
+        self._bus = bus
         for ns in namespaces:
-            bus.subscribe(K.Keys(ns).record(), m.BusRecord, self._on_record)
+            self.follow(ns)
+
+    def follow(self, ns: str) -> None:
+        """Also follow cell `ns`'s record topic (a cell that joined later)."""
+        self._bus.subscribe(K.Keys(ns).record(), m.BusRecord, self._on_record)
 
     def _on_record(self, record: m.BusRecord) -> None:
         with self._lock:

@@ -315,3 +315,21 @@ def test_a_route_that_stays_lost_ends_the_call_at_its_deadline_saying_so(router)
         assert 1.0 < time.monotonic() - t0 < 6.0
     finally:
         client.close()
+
+
+def test_a_route_wait_gives_up_on_a_lost_route_before_the_deadline(router):
+    """`route_wait_s`: a caller that can run the work elsewhere (the bench, on another
+    host's cell) stops waiting for a lost route long before its own long deadline."""
+    client = Bus.connect(router.endpoint, "client")
+    server = Bus.connect(router.endpoint, "echo")
+    server.serve(KEY, m.ResetRequest, _handler)
+    request = m.ResetRequest(scene="a", seed=0)
+    try:
+        client.call(KEY, request, m.EpisodeInfoRequest, 5.0)
+        server.close()
+        t0 = time.monotonic()
+        with pytest.raises(ServiceUnavailable, match="lost the link to"):
+            client.call(KEY, request, m.EpisodeInfoRequest, 60.0, route_wait_s=1.0)
+        assert time.monotonic() - t0 < 10.0
+    finally:
+        client.close()

@@ -146,8 +146,8 @@ def test_deploy_secure_holds_the_current_reference_configs(tmp_path):
 
 def test_a_host_given_a_manifest_gets_only_its_services_logins(tmp_path):
     """With ``--manifest gpu-server=FILE`` the GPU server's folder holds the logins of FILE's
-    services and the client roles only, and the router binds each service login to the
-    certificates of the hosts that hold it."""
+    services, the bench cell's announcement and the client roles only, and the router binds
+    each service login to the certificates of the hosts that hold it."""
     manifest = tmp_path / "gpu.toml"
     manifest.write_text(
         'name = "gpu"\n[[service]]\nname = "perception"\nmodule = "services.perception"\n'
@@ -155,7 +155,7 @@ def test_a_host_given_a_manifest_gets_only_its_services_logins(tmp_path):
     argv = ["secure", "init", str(tmp_path / "x"), "--hosts", "robot-pc,gpu-server"]
     assert main([*argv, "--manifest", f"gpu-server={manifest}"]) == 0
     assert SecureDir(tmp_path / "x" / "gpu-server").roles() == [
-        "bench", "operator", "perception", "viewer",
+        "bench", "cell", "operator", "perception", "replay", "viewer",
     ]  # fmt: skip
     assert "sim" in SecureDir(tmp_path / "x" / "robot-pc").roles()
     router = json.loads((tmp_path / "x" / "robot-pc" / "router.json5").read_text())
