@@ -59,6 +59,10 @@ DATA = zenoh.Priority.DATA
 RELIABLE: dict[str, Any] = {"congestion_control": BLOCK, "priority": DATA}
 EPOCH = "epoch"  # the evidence key of the server's epoch in an error reply
 ROUTE_RETRY_S = 0.25  # a call to a key that lost its route asks again this often [s]
+# Each worker thread encodes its replies into one buffer it keeps: a large reply (an
+# observation) is then written into warm memory; Zenoh copies it out before reply returns.
+_reply_buffer = threading.local()
+IN_FLIGHT_S = 1.0  # a query that ended unanswered after this long had reached a server [s]
 
 
 def _budget_s(attachment: Any) -> float:
@@ -295,7 +299,11 @@ class Bus:
                 )
             reply = served.handler(request)
             # QoS follows the query (RELIABLE); the attachment names this process's start
-            query.reply(served.key, codec.encode(reply), attachment=self.epoch.encode())
+            buffer = getattr(_reply_buffer, "bytes", None)
+            if buffer is None:
+                buffer = _reply_buffer.bytes = bytearray()
+            codec.encode_into(reply, buffer)
+            query.reply(served.key, buffer, attachment=self.epoch.encode())
         except Exception as exc:  # the service must survive any request
             if not isinstance(exc, TorcError):
                 log.exception("handler for %s raised", served.key)
@@ -334,8 +342,10 @@ class Bus:
 
         An error reply's epoch is in the raised error's ``evidence["epoch"]``.
 
-        A key that answered before on this bus and now has no route (the link to its host
-        is down, or its process is restarting) is asked again every `ROUTE_RETRY_S` until
+        A key that answered before on this bus, or whose call ended unanswered after
+        `IN_FLIGHT_S` (it reached a server, then the route went), and now has no route (the
+        link to its host is down, or its process is restarting) is asked again every
+        `ROUTE_RETRY_S` until
         `timeout_s` is spent (or, given, `route_wait_s` after the route went); no process
         received the request meanwhile, so resending it is safe. A key that never answered
         fails at once: nothing was started to serve it.
@@ -402,9 +412,12 @@ class Bus:
         reply came, the query went out and timed out, or the key never answered)."""
         start = time.perf_counter()
         ok, raw, stamp = self._get(key, payload, timeout_s)
-        if ok or raw or key not in self._answered:
-            return ok, raw, stamp, 0.0
         lost = time.perf_counter()
+        in_flight = lost - start > IN_FLIGHT_S  # it reached a server, then the route went
+        if ok or raw or not (key in self._answered or in_flight):
+            return ok, raw, stamp, 0.0
+        if lost - start >= 0.9 * timeout_s:
+            return ok, raw, stamp, 0.0  # it ran out of time (a timeout, not a lost route)
         end = start + timeout_s
         if route_wait_s is not None:
             end = min(end, lost + route_wait_s)

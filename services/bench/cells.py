@@ -38,6 +38,7 @@ EPISODE_TIMEOUT_S = 1800.0  # an episode of a policy that answers by itself [s]
 HOST_LOST_S = 60.0  # a host's cell unreachable this long mid-episode: run the job elsewhere [s]
 DISCOVER_S = 3.0  # how often the pool looks for cells announced by other hosts [s]
 POLL_S = 1.0  # how often a host's cell is checked while it comes back [s]
+HOST_BACK_S = 120.0  # a host's failed cell not back with all its services by then leaves [s]
 
 
 def episode_timeout_s(job: EpisodeJob) -> float:
@@ -305,6 +306,7 @@ class CellPool:
         within the ready timeout leaves (its job, if retried, goes to another cell).
         """
         todo = iter(jobs)
+        over = threading.Event()  # set when the run ends: cells waiting to come back give up
         retries: deque[EpisodeJob] = deque()
         cond = threading.Condition()
         state = {"in_flight": 0, "exhausted": False}
@@ -343,11 +345,12 @@ class CellPool:
                     if not error:
                         continue
                     if cell.supervisor is not None:
-                        cell.supervisor.wait_ready(self.ready_timeout_s, cancel=stop)
-                    elif not self._host_ready(cell, self.ready_timeout_s, stop):
+                        cell.supervisor.wait_ready(self.ready_timeout_s, cancel=over)
+                    elif not self._host_ready(cell, HOST_BACK_S, over):
                         with cond:
                             self.cells.remove(cell)
-                        self.log(f"[bench] cell {cell.ns} on {cell.host} left the run")
+                        if not over.is_set():  # not back in time (else: the run ended)
+                            self.log(f"[bench] cell {cell.ns} on {cell.host} left the run")
                         return
             except BaseException as exc:  # a job generator or callback bug: end the run
                 crashed.append(exc)
@@ -360,17 +363,19 @@ class CellPool:
         for cell in list(self.cells):
             start(cell)
         next_look = time.monotonic() + DISCOVER_S
-        while not crashed:
-            with cond:
-                finished = state["exhausted"] and state["in_flight"] == 0 and not retries
-            if finished or (self.admit is None and not any(t.is_alive() for t in self._threads)):
-                break
-            if self.admit is not None and time.monotonic() >= next_look:
-                for cell in self.discover():
-                    start(cell)
-                next_look = time.monotonic() + DISCOVER_S
-            if stop.wait(0.2):
-                return
+        try:
+            while not crashed:
+                with cond:
+                    finished = state["exhausted"] and state["in_flight"] == 0 and not retries
+                alive = any(t.is_alive() for t in self._threads)
+                if finished or (self.admit is None and not alive) or stop.wait(0.2):
+                    break
+                if self.admit is not None and time.monotonic() >= next_look:
+                    for cell in self.discover():
+                        start(cell)
+                    next_look = time.monotonic() + DISCOVER_S
+        finally:
+            over.set()
         if crashed:
             raise crashed[0]
 

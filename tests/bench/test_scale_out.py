@@ -4,14 +4,19 @@
 The robot PC's namespace runs a bare `torc router` and one `torc cell`; the other host's
 namespace runs one `torc cell` connected over the veth link. Once both announced themselves,
 `torc bench --connect --cells 0` must find both, run episodes on both, record every episode
-once and name each episode's cell, and the report must say where they ran. Needs root
+once and name each episode's cell, and the report must say where they ran. Then, in a
+second run, the link to the second host goes down while both cells hold an episode: the
+run must end with every episode recorded once, by the first host, the lost one run again.
+Needs root
 and ``ip netns`` (skipped with the reason otherwise).
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -24,7 +29,8 @@ pytestmark = pytest.mark.slow
 LINK = Link.of("s", 215)
 PORT = 7447
 CELL_UP_S = 300.0  # one cell's services up beside the other's, on a loaded 2-core machine [s]
-BENCH_S = 600.0  # 2 one-pick episodes over two cells [s]
+BENCH_S = 600.0  # 2 (then 3) one-pick episodes over two cells [s]
+LINK_CUT_AFTER_S = 5.0  # after the second host's cell joined the second run [s]
 LEAN = """name = "lean"
 [[service]]
 name = "sim"
@@ -89,6 +95,25 @@ def test_cells_of_two_hosts_share_one_benchmark(tmp_path: Path):
         assert sorted(r.trial for r in records) == [0, 1]
         assert {r.cell for r in records} == {"hosta-0", "hostb-0"}, [r.cell for r in records]
         assert "and 2 on " in (out / "report.html").read_text()
+        # The second host goes away mid-episode: its job is run again on the first host.
+        lost = tmp_path / "lost"
+        argv[argv.index(str(out))] = str(lost)
+        argv[argv.index("--trials") + 1] = "3"
+        log["lost"] = tmp_path / "lost.log"
+        procs.append(start_in(LINK.robot, argv, log["lost"]))
+        wait_for(procs[-1], log["lost"], "cell hostb-0 on", 120.0)
+        time.sleep(LINK_CUT_AFTER_S)  # both cells hold a job by now
+        LINK.set_robot_end(False)
+        try:
+            procs[-1].wait(timeout=BENCH_S)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the bench did not end:\n{log['lost'].read_text()[-3000:]}")
+        text = log["lost"].read_text()
+        assert procs[-1].returncode == 0, text[-3000:]
+        assert re.search(r"service error, running it again: .*torc/hostb-0/planner", text), text
+        records = load_records(lost / "episodes.jsonl")
+        assert sorted(r.trial for r in records) == [0, 1, 2]
+        assert {r.cell for r in records} == {"hosta-0"}, [r.cell for r in records]
     finally:
         stop(procs)
         LINK.delete()

@@ -333,3 +333,25 @@ def test_a_route_wait_gives_up_on_a_lost_route_before_the_deadline(router):
         assert time.monotonic() - t0 < 10.0
     finally:
         client.close()
+
+
+def test_a_route_lost_while_the_call_is_in_flight_is_a_lost_link(router):
+    """The server goes away while it works on the call (its first on this bus): the error
+    says the link was lost, not that nothing serves the key."""
+    client = Bus.connect(router.endpoint, "client")
+    server = Bus.connect(router.endpoint, "echo")
+
+    def slow(request: m.ResetRequest) -> m.EpisodeInfoRequest:
+        time.sleep(3.0)
+        return _handler(request)
+
+    server.serve(KEY, m.ResetRequest, slow)
+    closer = threading.Timer(1.5, server.session.close)  # gone before it replies
+    try:
+        closer.start()
+        with pytest.raises(ServiceUnavailable, match="lost the link to"):
+            client.call(KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 30.0,
+                        route_wait_s=1.0)  # fmt: skip
+    finally:
+        closer.join()
+        client.close()
