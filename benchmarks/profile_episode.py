@@ -44,13 +44,16 @@ class RecordingCell(LocalCell):
         self.out_dir = out_dir
         self.n = 0
 
-    def call(self, key: str, request: Any, reply_type: type, timeout_s: float) -> Any:
-        reply = super().call(key, request, reply_type, timeout_s)
+    def call_with_epoch(
+        self, key: str, request: Any, reply_type: type, timeout_s: float
+    ) -> tuple[Any, str]:
+        """The executive's call path (`call` goes through it too), recorded."""
+        reply, epoch = super().call_with_epoch(key, request, reply_type, timeout_s)
         name = f"{self.n:04d}-{key.rsplit('/', 2)[-2]}-{key.rsplit('/', 1)[-1]}"
         (self.out_dir / f"{name}.req").write_bytes(codec.encode(request))
         (self.out_dir / f"{name}.rep").write_bytes(codec.encode(reply))
         self.n += 1
-        return reply
+        return reply, epoch
 
 
 def _services(scene: str, policy: str) -> list[Service]:
