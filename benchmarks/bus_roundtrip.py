@@ -10,8 +10,10 @@ Compares, on an in-process router over TCP loopback:
 * raw put: a Zenoh put of the same bytes to a subscriber that answers with a 1-byte put
   (ping-pong), i.e. the plain pub/sub transport cost.
 
-It also times one memcpy of the encoded bytes, and ends with the two ratios the
-performance goals are stated in: typed call / raw get, and codec encode + decode / memcpy.
+It also times one memcpy of the encoded bytes and the codec alone (`encode` into fresh
+bytes, as a publisher does; `encode_into` a reused buffer, as a serving bus replies), and
+ends with the ratios the performance goals are stated in: typed call / raw get, and codec
+encode + decode / memcpy (each encode).
 
 Run: ``make bench-bus`` or ``.venv/bin/python -m benchmarks.bus_roundtrip [--n 50]``.
 """
@@ -82,6 +84,7 @@ def main() -> None:
                 raise TimeoutError("no ack")
 
         encode_s = []
+        encode_into_s = []
         decode_s = []
         memcpy_s = []
         scratch = bytearray(wire)
@@ -96,6 +99,11 @@ def main() -> None:
             codec.decode(data, m.Observation)
             encode_s.append(t1 - t0)
             decode_s.append(time.perf_counter() - t1)
+        reused = bytearray()
+        for _ in range(args.n):
+            t0 = time.perf_counter()
+            codec.encode_into(obs, reused)
+            encode_into_s.append(time.perf_counter() - t0)
         results = {}
         for name, fn in [
             ("typed Bus.call", typed),
@@ -112,6 +120,7 @@ def main() -> None:
             results[name] = samples
         print(f"{'memcpy':16s} {stats(memcpy_s)}")
         print(f"{'codec encode':16s} {stats(encode_s)}")
+        print(f"{'codec enc. into':16s} {stats(encode_into_s)}")
         print(f"{'codec decode':16s} {stats(decode_s)}")
         for name, samples in results.items():
             print(f"{name:16s} {stats(samples)}")
@@ -120,6 +129,8 @@ def main() -> None:
         codec_s = med(encode_s) + med(decode_s)
         print(f"ratio typed Bus.call / raw zenoh get: {typed / raw_get:.2f}")
         print(f"ratio codec encode+decode / memcpy:   {codec_s / med(memcpy_s):.2f}")
+        codec_into_s = med(encode_into_s) + med(decode_s)
+        print(f"ratio codec encode_into+decode / memcpy: {codec_into_s / med(memcpy_s):.2f}")
         for entity in (q_raw, q_fresh, sub_ack, sub_big):
             entity.undeclare()
         client.close()

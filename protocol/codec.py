@@ -81,14 +81,29 @@ def _to_wire(value: Any) -> Any:
 _ENCODER = msgspec.msgpack.Encoder()
 
 
-def encode(msg: Any) -> bytes:
-    """Encode a registered message to MessagePack bytes (each array copied once, into them)."""
+def _body(msg: Any) -> dict[str, Any]:
+    """The wire map of a registered message: type tag, schema version, then its fields."""
     name = getattr(type(msg), "TYPE_NAME", None)
     if name is None:
         raise TypeError(f"{type(msg).__name__} is not a registered torc message")
     body = {"type": name, "v": type(msg).SCHEMA_VERSION}
     body.update(_to_wire(msg))
-    return _ENCODER.encode(body)
+    return body
+
+
+def encode(msg: Any) -> bytes:
+    """Encode a registered message to MessagePack bytes (each array copied once, into them)."""
+    return _ENCODER.encode(_body(msg))
+
+
+def encode_into(msg: Any, buffer: bytearray) -> None:
+    """Encode a registered message into `buffer`, resized to hold exactly its bytes.
+
+    The same bytes as `encode`, written into memory the caller reuses: a large message
+    (an observation) then costs one copy of its arrays into memory that is already
+    mapped and warm, instead of into a fresh allocation.
+    """
+    _ENCODER.encode_into(_body(msg), buffer)
 
 
 # ---------------------------------------------------------------- decoding

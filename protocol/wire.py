@@ -64,20 +64,24 @@ def _identity(value: Any) -> Any:
     return value
 
 
+_DTYPES = {name: np.dtype(name) for name in ALLOWED_DTYPES}  # parsed once, not per array
+
+
 def _array(meta: typing.Mapping[str, Any]) -> Convert:
     """Converter of an `ArrayWire` into a read-only NumPy view, checked against `meta`."""
     want_dtype = np.dtype(meta["dtype"]) if meta.get("dtype") else None
     want_shape = meta.get("shape")
+    fixed_axes = [(i, w) for i, w in enumerate(want_shape or ()) if w is not None]
 
     def convert(raw: ArrayWire) -> np.ndarray:
         dtype, shape, data = raw.dtype, raw.shape, raw.data
-        if dtype not in ALLOWED_DTYPES:
+        dt = _DTYPES.get(dtype)
+        if dt is None:
             raise Bad(f"dtype {dtype!r} not allowed (allowed: {sorted(ALLOWED_DTYPES)})")
-        if want_dtype is not None and np.dtype(dtype) != want_dtype:
+        if want_dtype is not None and dt != want_dtype:
             raise Bad(f"dtype {dtype} where {want_dtype.str} is required")
         if want_shape is not None and (
-            len(shape) != len(want_shape)
-            or any(w is not None and w != s for w, s in zip(want_shape, shape, strict=False))
+            len(shape) != len(want_shape) or any(shape[i] != w for i, w in fixed_axes)
         ):
             raise Bad(f"shape {shape} does not match {list(want_shape)}")
         if len(shape) > MAX_ARRAY_NDIM:
@@ -85,13 +89,13 @@ def _array(meta: typing.Mapping[str, Any]) -> Convert:
         if any(s > MAX_ARRAY_BYTES for s in shape):  # even beside a 0-length axis
             raise Bad(f"shape {shape} has an axis longer than {MAX_ARRAY_BYTES}")
         # Python ints: a NumPy product wraps around ([2**32, 2**32] would give 0 bytes).
-        nbytes = math.prod(shape) * np.dtype(dtype).itemsize
+        nbytes = math.prod(shape) * dt.itemsize
         if nbytes > MAX_ARRAY_BYTES:
             raise Bad(f"shape {shape} {dtype} is {nbytes} bytes, over {MAX_ARRAY_BYTES}")
         if nbytes != data.nbytes:
             raise Bad(f"{data.nbytes} bytes of data for shape {shape} {dtype}")
-        arr = np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
-        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        arr = np.frombuffer(data, dtype=dt).reshape(shape)
+        if dt.kind == "f" and not np.isfinite(arr).all():
             raise Bad("array contains NaN or inf")
         return arr
 

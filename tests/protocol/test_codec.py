@@ -157,3 +157,12 @@ def test_extra_keys_in_an_array_map_and_a_non_map_message_are_rejected():
     assert info.value.field.startswith("depth_m")
     with pytest.raises(DecodeError, match="map"):
         codec.decode(msgpack.packb([1, 2]), m.Observation)
+
+
+def test_encode_into_writes_the_same_bytes_as_encode_into_a_reused_buffer():
+    """The bus's reply path (`encode_into` a per-worker buffer) sends exactly what `encode`
+    would, message after message, whatever the buffer held before."""
+    buffer = bytearray(b"stale" * 1000)
+    for msg in [*all_messages(), observation(h=480, w=640)]:
+        codec.encode_into(msg, buffer)
+        assert bytes(buffer) == codec.encode(msg), type(msg).__name__
