@@ -1,0 +1,244 @@
+"""Instance segmentation of table-top objects from one RGB-D frame, without learned weights.
+
+The frame is back-projected (`pointcloud.backproject`); the table plane is the known table
+height or a RANSAC fit (`table_plane`); whatever stands above the table's footprint is
+split into instances where neighbouring pixels are not one surface: a depth jump, a concave
+crease (two surfaces meeting in a valley, as an object standing on or against another), or
+a change of hue or saturation (which shading leaves alone, unlike lightness: a box's lit
+top and shaded side are one colour; grey objects differ by large lightness steps).
+Connected components of the remaining pixels are the instances; cut pixels join the
+nearest instance, specks are dropped.
+
+Known limits: two touching objects of one colour whose faces meet flush (no jump, no
+crease) are one segment; an open mug or bowl seen from above splits into its inside and
+outside (the rim is a depth jump, as an object standing behind another).
+
+Libraries: OpenCV for the image work it does in C (CIELAB conversion, connected components
+with statistics, the table's convex hull and filled polygon); scipy's
+`distance_transform_edt` for handing cut pixels to the nearest instance in one pass; numpy
+for the point and normal arithmetic. scikit-image would add nothing OpenCV lacks here and
+is not installed; Open3D's plane fit and clustering work on unorganised clouds and would
+lose the image neighbourhood the cuts rely on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from protocol.errors import InvalidRequest
+from services.perception.pointcloud import backproject, organized_normals
+from services.perception.table_plane import TableConfig, TablePlane, fit_frame, footprint
+
+
+@dataclass(frozen=True)
+class ClassicalConfig:
+    """Settings of the classical segmentation.
+
+    Attributes:
+        max_depth_m: returns beyond this are background [m].
+        min_height_m: object points stand at least this high above the table [m].
+        max_height_m: nothing higher above the table is an object (a passing arm) [m].
+        jump_m: neighbours farther apart in depth than `jump_m + jump_ratio * depth` are
+            on different surfaces [m].
+        jump_ratio: the depth-proportional part of the jump threshold [-].
+        crease_deg: normals this far apart across `step_px` pixels make a crease [deg].
+        step_px: the pixel distance over which creases and colour changes are measured.
+        hue_deg: colourful neighbours whose CIELAB hues differ by more differ [deg].
+        min_saturation: below this chroma / lightness a pixel has no reliable hue [-].
+        saturation_ratio: neighbours whose saturations differ by more than this share of
+            the larger differ (a pale object beside a vivid one) [-].
+        lightness_delta: grey neighbours this far apart in CIELAB lightness differ [-].
+        grow_px: cut pixels at most this far from an instance join it [px].
+        min_pixels: instances with fewer pixels (in a 640x480 image; scaled with the
+            image area) are specks and dropped.
+        table: how the table plane is fitted when its height is not given.
+    """
+
+    max_depth_m: float = 3.0
+    min_height_m: float = 0.006
+    max_height_m: float = 0.5
+    jump_m: float = 0.01
+    jump_ratio: float = 0.01
+    crease_deg: float = 30.0
+    step_px: int = 2
+    hue_deg: float = 20.0
+    min_saturation: float = 0.25
+    saturation_ratio: float = 0.5
+    lightness_delta: float = 45.0
+    grow_px: float = 4.0
+    min_pixels: int = 60
+    table: TableConfig = field(default_factory=TableConfig)
+
+    def __post_init__(self) -> None:
+        if (
+            self.max_depth_m <= 0
+            or self.min_height_m < 0
+            or self.max_height_m <= self.min_height_m
+            or not 0 < self.crease_deg < 180
+            or self.step_px < 1
+            or self.min_pixels < 1
+        ):
+            raise InvalidRequest("ClassicalConfig values out of range", config=repr(self))
+
+
+def _rays(K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """HxWx3 camera-frame rays with z = 1: a pixel's point is its ray times its depth."""
+    return backproject(np.ones(shape, np.float32), K)
+
+
+def _mark(cut: np.ndarray, flags: np.ndarray, axis: int, step: int) -> None:
+    """Set both pixels of every flagged pair (i, i + step along `axis`) in `cut`."""
+    if axis == 1:
+        cut[:, :-step] |= flags
+        cut[:, step:] |= flags
+    else:
+        cut[:-step, :] |= flags
+        cut[step:, :] |= flags
+
+
+def _pairs(step: int, axis: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+    """Index pairs (i, i + step) along `axis` of an image."""
+    if axis == 1:
+        return (slice(None), slice(None, -step)), (slice(None), slice(step, None))
+    return (slice(None, -step), slice(None)), (slice(step, None), slice(None))
+
+
+def _colour_features(rgb: np.ndarray) -> np.ndarray:
+    """HxWx4 (cos hue, sin hue, saturation, lightness) from CIELAB; shading under white light
+    scales lightness and chroma together, so hue and saturation (chroma / lightness) stay."""
+    lab = cv2.cvtColor(np.ascontiguousarray(rgb, np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    L, a, b = lab[..., 0], lab[..., 1], lab[..., 2]
+    chroma = np.hypot(a, b)
+    hue = np.stack([a, b], axis=-1) / np.maximum(chroma, 1e-6)[..., None]
+    return np.concatenate([hue, (chroma / np.maximum(L, 5.0))[..., None], L[..., None]], -1)
+
+
+def _colour_edges(f1: np.ndarray, f2: np.ndarray, c: ClassicalConfig) -> np.ndarray:
+    """Pairs of pixels of different colour: hue apart where both are colourful, one much
+    less saturated than the other, or both grey and far apart in lightness."""
+    s1, s2 = f1[..., 2], f2[..., 2]
+    colourful = np.minimum(s1, s2) > c.min_saturation
+    hue_apart = np.einsum("ijk,ijk->ij", f1[..., :2], f2[..., :2]) < np.cos(np.deg2rad(c.hue_deg))
+    paler = np.abs(s1 - s2) > c.saturation_ratio * np.maximum(s1, s2)
+    grey = (np.maximum(s1, s2) <= c.min_saturation) & (
+        np.abs(f1[..., 3] - f2[..., 3]) > c.lightness_delta
+    )
+    return (colourful & hue_apart) | (paler & (np.maximum(s1, s2) > c.min_saturation)) | grey
+
+
+def _cuts(
+    depth: np.ndarray, points_cam: np.ndarray, normals_cam: np.ndarray, colour: np.ndarray,
+    config: ClassicalConfig,
+) -> np.ndarray:  # fmt: skip
+    """Pixels on a depth jump, a concave crease, or a colour edge."""
+    cut = np.zeros(depth.shape, bool)
+    s = config.step_px
+    cos_crease = np.float32(np.cos(np.deg2rad(config.crease_deg)))
+    for axis in (0, 1):
+        lo, hi = _pairs(1, axis)
+        jump = np.abs(depth[hi] - depth[lo]) > config.jump_m + config.jump_ratio * depth[lo]
+        _mark(cut, jump, axis, 1)
+        lo, hi = _pairs(s, axis)
+        n1, n2 = normals_cam[lo], normals_cam[hi]
+        bent = np.einsum("ijk,ijk->ij", n1, n2) < cos_crease
+        # Surfaces meeting in a valley have converging normals: (n1 - n2) . (p1 - p2) < 0.
+        bend = np.einsum("ijk,ijk->ij", n1 - n2, points_cam[lo] - points_cam[hi])
+        _mark(cut, bent & (bend < 0), axis, s)
+        _mark(cut, _colour_edges(colour[lo], colour[hi], config), axis, s)
+    return cut
+
+
+def _instances(fg: np.ndarray, cut: np.ndarray, min_px: int, grow_px: float) -> np.ndarray:
+    """Connected components of `fg & ~cut` of at least `min_px`, grown over nearby `fg`."""
+    count, parts, stats, _ = cv2.connectedComponentsWithStats(
+        (fg & ~cut).astype(np.uint8), connectivity=8
+    )
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_px)
+    big = big[big > 0]
+    seeds = np.zeros(count, np.int32)
+    seeds[big] = np.arange(1, len(big) + 1, dtype=np.int32)
+    labels = seeds[parts]
+    if len(big) == 0:
+        return labels
+    dist, (iv, iu) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+    grown = np.where(fg & (dist <= grow_px), labels[iv, iu], 0)
+    sizes = np.bincount(grown.ravel(), minlength=len(big) + 1)
+    keep = sizes >= min_px
+    keep[0] = False
+    return np.where(keep, np.cumsum(keep), 0).astype(np.int32)[grown]
+
+
+def segment(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    table_z_m: float | None = None,
+    config: ClassicalConfig | None = None,
+) -> np.ndarray:
+    """Instance labels of the objects standing on the table in one RGB-D frame.
+
+    Args:
+        rgb: HxWx3 uint8 colour image.
+        depth_m: HxW depth along the optical axis [m]; 0 or beyond `max_depth_m` = none.
+        K: 3x3 pinhole intrinsics [px].
+        T_world_camera: 4x4 pose of the OpenCV camera frame in the world (z up) [m].
+        table_z_m: height of a horizontal table top in the world [m]; None fits the plane.
+        config: thresholds; the defaults suit the simulator's 640x480 camera.
+
+    Returns:
+        HxW int32 labels: 0 = table, background and anything not on the table; instances
+        numbered 1..N in row-major order of their first pixel.
+
+    Raises:
+        InvalidRequest: the images differ in size, or no table is in view.
+    """
+    c = config or ClassicalConfig()
+    h, w = depth_m.shape
+    if rgb.shape[:2] != (h, w):
+        raise InvalidRequest(
+            "rgb and depth differ in size", rgb_shape=rgb.shape, depth_shape=depth_m.shape
+        )
+    valid = (depth_m > 0) & (depth_m < c.max_depth_m)
+    depth = np.where(valid, depth_m, 0.0).astype(np.float32)
+    rays = _rays(K, (h, w))
+    R, t = T_world_camera[:3, :3].astype(np.float32), T_world_camera[:3, 3].astype(np.float32)
+    if table_z_m is None:
+        plane = fit_frame(depth, valid, rays, K, T_world_camera, c.table)
+    else:
+        plane = TablePlane(np.array([0.0, 0.0, 1.0]), float(table_z_m))
+    n_cam = (R.T @ plane.normal.astype(np.float32)).astype(np.float32)
+    height = depth * np.einsum("ijk,k->ij", rays, n_cam) + np.float32(
+        plane.normal @ t - plane.offset_m
+    )
+    inside = footprint(valid & (np.abs(height) < c.table.tolerance_m))
+    above = valid & (height > c.min_height_m) & (height < c.max_height_m)
+    # Keep a point above the table if its foot on the plane projects into the footprint.
+    v, u = np.nonzero(above)
+    foot = rays[v, u] * depth[v, u, None] - height[v, u, None] * n_cam
+    z = np.maximum(foot[:, 2], 1e-6)
+    fu = np.rint(K[0, 0] * foot[:, 0] / z + K[0, 2]).astype(np.int64)
+    fv = np.rint(K[1, 1] * foot[:, 1] / z + K[1, 2]).astype(np.int64)
+    ok = (foot[:, 2] > 0) & (fu >= 0) & (fu < w) & (fv >= 0) & (fv < h)
+    ok[ok] = inside[fv[ok], fu[ok]] > 0
+    labels = np.zeros((h, w), np.int32)
+    if not ok.any():
+        return labels
+    v, u = v[ok], u[ok]
+    m = c.step_px + 2  # the crop's margin keeps every pair and normal of the objects
+    crop = (
+        slice(max(v.min() - m, 0), v.max() + m + 1),
+        slice(max(u.min() - m, 0), u.max() + m + 1),
+    )
+    fg = np.zeros((h, w), bool)
+    fg[v, u] = True
+    pts_cam = rays[crop] * depth[crop][..., None]
+    colour = _colour_features(rgb[crop])
+    cut = _cuts(depth[crop], pts_cam, organized_normals(pts_cam), colour, c)
+    min_px = max(1, round(c.min_pixels * h * w / (640 * 480)))
+    labels[crop] = _instances(fg[crop], cut, min_px, c.grow_px)
+    return labels
