@@ -266,6 +266,8 @@ class StepRecord:
             choices (zero for policies without a VLM).
         fallback: the fallback policy that chose in this step after the VLM failed ("" if
             none did).
+        believed_target_id: the object perception named the target in this step (0: not
+            visible); the target itself with the simulator's segmentation.
     """
 
     step: int
@@ -283,9 +285,10 @@ class StepRecord:
     disturbed_ids: list[int]
     vlm: VlmUsage = field(default_factory=VlmUsage)
     fallback: str = ""
+    believed_target_id: int = 0
 
 
-@message("torc.StepEvent")
+@message("torc.StepEvent", version=2)
 class StepEvent:
     """Published on the events topic after every step.
 
@@ -301,7 +304,7 @@ class StepEvent:
     snapshot_png: bytes
 
 
-@message("torc.EpisodeResult")
+@message("torc.EpisodeResult", version=2)
 class EpisodeResult:
     """How an episode ended.
 

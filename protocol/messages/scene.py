@@ -97,23 +97,30 @@ class ObjectSegment:
     centroid_world: tuple[float, float, float]
 
 
-@message("torc.PerceiveRequest", version=2)
+@message("torc.PerceiveRequest", version=3)
 class PerceiveRequest:
     """Segment and back-project one observation and fuse it into the episode's volume.
 
     Attributes:
         observation: the frame to process.
-        target_id: the target's instance id, to report whether it is visible.
+        target_id: the target's instance id, to report whether it is visible (used when the
+            segmentation is the simulator's, whose ids it names).
         episode_id: frames with the same id are fused into one occlusion volume; a new id
             starts a fresh one ("" = no fusion, the volume of this frame alone).
+        target_description: the target's words, for a segmentation without the
+            simulator's ids to find it by ("" = none given).
+        table_z_m: the table top's height in the world [m], when known (None: perception
+            finds the table itself).
     """
 
     observation: Observation
     target_id: int
     episode_id: str = ""
+    target_description: str = ""
+    table_z_m: float | None = None
 
 
-@message("torc.SceneState", version=2)
+@message("torc.SceneState", version=3)
 class SceneState:
     """Perception's output: every visible object as a point cloud, plus the label image.
 
@@ -121,11 +128,16 @@ class SceneState:
         stamp_s: the observation's capture time [s].
         objects: the visible objects, sorted by id.
         labels: HxW int32 label image (0 = background), the per-object pixel masks.
-        target_id: the target's id.
+        target_id: the target's id (with perception's own ids: the segment it believes is
+            the target, 0 when it sees none).
         target_visible: whether the target has enough pixels to be called visible.
         camera_position_world: camera optical centre [m].
         occlusion: the episode's fused occlusion volume (None: perception kept none).
         boundaries: every pair of objects whose dilated masks touch, sorted by (a, b).
+        world_ids: whether the object ids are the simulator's instance ids (its ground-truth
+            segmentation); False: perception's own ids, stable over the episode.
+        target_confidence: how sure perception is that `target_id` is the target (1 with
+            the simulator's ids; 0 when the target is not visible).
     """
 
     stamp_s: float
@@ -136,6 +148,8 @@ class SceneState:
     camera_position_world: tuple[float, float, float]
     occlusion: OcclusionVolume | None = None
     boundaries: list[Boundary] = field(default_factory=list)
+    world_ids: bool = True
+    target_confidence: float = 1.0
 
     def object(self, object_id: int) -> ObjectSegment | None:
         """The segment with `object_id`, or None when it is not visible."""

@@ -29,6 +29,7 @@ class CellInfo:
         scenes: scene name -> `file_hash` of every scene file in its scene folder.
         policies: the selection policies it serves.
         services: the service names of its manifest (its readiness: all of them alive).
+        perception_flags: its perception's flags (the segmentation backend).
     """
 
     host: str
@@ -37,6 +38,7 @@ class CellInfo:
     scenes: dict[str, str]
     policies: tuple[str, ...]
     services: tuple[str, ...]
+    perception_flags: tuple[str, ...] = ()
 
     def to_detail(self) -> dict[str, str]:
         """The health reply's detail (strings only, as `HealthReply.detail` is)."""
@@ -47,6 +49,7 @@ class CellInfo:
             "scenes": json.dumps(self.scenes, sort_keys=True),
             "policies": ",".join(self.policies),
             "services": ",".join(self.services),
+            "perception_flags": json.dumps(list(self.perception_flags)),
         }
 
     @classmethod
@@ -58,6 +61,9 @@ class CellInfo:
         """
         try:
             flags = json.loads(detail["sim_flags"])
+            seen = json.loads(detail.get("perception_flags", "[]"))
+            if not (isinstance(seen, list) and all(isinstance(f, str) for f in seen)):
+                raise ValueError("perception_flags is not a list of strings")
             scenes = json.loads(detail["scenes"])
             if not (isinstance(flags, list) and all(isinstance(f, str) for f in flags)):
                 raise ValueError("sim_flags is not a list of strings")
@@ -70,6 +76,7 @@ class CellInfo:
                 scenes=scenes,
                 policies=tuple(p for p in detail["policies"].split(",") if p),
                 services=tuple(s for s in detail["services"].split(",") if s),
+                perception_flags=tuple(seen),
             )
         except (KeyError, ValueError) as exc:
             raise DecodeError(f"not a cell announcement: {exc}") from None
@@ -80,6 +87,7 @@ class CellInfo:
         sim_flags: tuple[str, ...],
         scenes: dict[str, str],
         policies: tuple[str, ...],
+        perception_flags: tuple[str, ...] = (),
     ) -> str:
         """Why a run with these settings must not use this cell ("" when it may).
 
@@ -88,11 +96,17 @@ class CellInfo:
             sim_flags: the run's simulator flags.
             scenes: name -> hash of the run's scene files.
             policies: the run's policies.
+            perception_flags: the run's perception flags.
         """
         if self.code != code:
             return f"it runs other code (fingerprint {self.code}, the bench's is {code})"
         if self.sim_flags != sim_flags:
             return f"its simulator flags are {list(self.sim_flags)}, the run's {list(sim_flags)}"
+        if self.perception_flags != perception_flags:
+            return (
+                f"its perception flags are {list(self.perception_flags)}, the run's "
+                f"{list(perception_flags)}"
+            )
         missing = sorted(n for n in scenes if n not in self.scenes)
         if missing:
             return f"its scene folder lacks {missing[:5]}" + (" ..." if len(missing) > 5 else "")

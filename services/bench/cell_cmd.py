@@ -30,6 +30,11 @@ from services.launch.manifest import Manifest, load_manifest
 from services.launch.secure import add_secure_arg
 from services.launch.supervisor import Supervisor
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
+from services.perception.backends import (
+    add_segmentation_arg,
+    perception_flags,
+    with_perception_flags,
+)
 from services.sim.perturb import BENCH_SHIFT_M, BENCH_YAW_DEG
 from services.sim.service import SCENE_DIR
 from services.sim.variation import add_variation_args, sim_flags
@@ -50,14 +55,19 @@ def host_name() -> str:
     return re.sub(r"[^A-Za-z0-9_\-]", "-", socket.gethostname()) or "host"
 
 
-def cell_manifest(manifest: Manifest, sim: tuple[str, ...], scene_dir: Path) -> Manifest:
+def cell_manifest(
+    manifest: Manifest, sim: tuple[str, ...], scene_dir: Path, seen: tuple[str, ...] = ()
+) -> Manifest:
     """What each bench cell runs: `manifest` set up as `torc bench` sets up its own cells
-    (`bench_manifest`), less the console and HUMAN (an expert sits at the bench's host)."""
-    cell = bench_manifest(manifest, sim, scene_dir)
+    (`bench_manifest`, perception flags `seen`), less the console and HUMAN (an expert sits
+    at the bench's host)."""
+    cell = with_perception_flags(bench_manifest(manifest, sim, scene_dir), seen)
     return without(cell, K.CONSOLE, K.policy_service(K.HUMAN))
 
 
-def announcement(manifest: Manifest, sim: tuple[str, ...], scene_dir: Path) -> CellInfo:
+def announcement(
+    manifest: Manifest, sim: tuple[str, ...], scene_dir: Path, seen: tuple[str, ...] = ()
+) -> CellInfo:
     """What the cells of this host announce."""
     names = tuple(s.name for s in manifest.services)
     return CellInfo(
@@ -67,6 +77,7 @@ def announcement(manifest: Manifest, sim: tuple[str, ...], scene_dir: Path) -> C
         scenes=scene_hashes(scene_dir),
         policies=tuple(n.removeprefix("policy/") for n in names if n.startswith("policy/")),
         services=names,
+        perception_flags=seen,
     )
 
 
@@ -103,6 +114,7 @@ def add_cell_args(parser: argparse.ArgumentParser) -> None:
         parser, perturb_mm=BENCH_SHIFT_M * 1000.0, perturb_deg=BENCH_YAW_DEG,
         why="; the bench's own value",
     )  # fmt: skip
+    add_segmentation_arg(parser)
     add_vlm_args(parser, with_defaults=False)
     add_secure_arg(parser)
 
@@ -115,8 +127,9 @@ def cmd_cell(args: argparse.Namespace) -> int:
             raise ConfigError(f"--scenes {args.scenes} is not a folder of scene files")
         sim = sim_flags(args)
         base = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
-        manifest = cell_manifest(base, sim, args.scenes)
-        info = announcement(manifest, sim, args.scenes.resolve())
+        seen = perception_flags(args)
+        manifest = cell_manifest(base, sim, args.scenes, seen)
+        info = announcement(manifest, sim, args.scenes.resolve(), seen)
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

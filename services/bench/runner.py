@@ -46,6 +46,11 @@ from services.launch import flags
 from services.launch.manifest import Manifest, load_manifest
 from services.launch.secure import add_secure_arg
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
+from services.perception.backends import (
+    add_segmentation_arg,
+    perception_flags,
+    with_perception_flags,
+)
 from services.planner.policies.oracle import reference_pick_count
 from services.sim.perturb import BENCH_SHIFT_M, BENCH_YAW_DEG
 from services.sim.scene import Scene, load_scene
@@ -99,6 +104,7 @@ class BenchPlan:
             and hosts' cells may join it; None: a loopback router for this run's cells only.
         secure: a host folder of ``torc secure init``: TLS and this host's logins.
         console_port: the console's port for HUMAN episodes.
+        segmentation: perception's backend ("gt" or "classical", `services.perception`).
     """
 
     policies: tuple[str, ...]
@@ -119,6 +125,7 @@ class BenchPlan:
     listen: str | None = None
     secure: str | None = None
     console_port: int = CONSOLE_PORT
+    segmentation: str = "gt"
 
     @property
     def hosts_join(self) -> bool:
@@ -133,6 +140,11 @@ class BenchPlan:
             "perturb_mm": self.perturb_mm, "perturb_deg": self.perturb_deg,
             "depth_noise": self.depth_noise,
         }))  # fmt: skip
+
+    @property
+    def perception_flags(self) -> tuple[str, ...]:
+        """The perception flags of every cell: this plan's segmentation."""
+        return perception_flags(argparse.Namespace(segmentation=self.segmentation))
 
     @property
     def jsonl(self) -> Path:
@@ -220,12 +232,16 @@ def check_policies(pool: CellPool, policies: tuple[str, ...], log) -> tuple[str,
 
 
 def _run_header(plan: BenchPlan) -> dict[str, object]:
-    """The settings every episode of one results folder must share."""
-    return {
+    """The settings every episode of one results folder must share (the segmentation only
+    when it is not the default, so that folders from before it existed still resume)."""
+    header: dict[str, object] = {
         "seed": plan.seed, "max_picks": plan.max_picks, "perturb_mm": plan.perturb_mm,
         "perturb_deg": plan.perturb_deg, "depth_noise": plan.depth_noise,
         "vlm_backend": plan.vlm_backend, "vlm_model": plan.vlm_model,
     }  # fmt: skip
+    if plan.segmentation != "gt":
+        header["segmentation"] = plan.segmentation
+    return header
 
 
 def _check_resume(plan: BenchPlan, code: str, scenes: dict[str, str]) -> None:
@@ -302,13 +318,14 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
         human = K.HUMAN in plan.policies
         cells = 1 if human else min(plan.cells, len(todo))
         cell_manifest = bench_manifest(manifest, plan.sim_flags, scene_dir)
+        cell_manifest = with_perception_flags(cell_manifest, plan.perception_flags)
         if not human:
             cell_manifest = without(cell_manifest, K.policy_service(K.HUMAN))
         cell_manifest, console = with_console(cell_manifest, plan.console_port, human)
         recordings = plan.out_dir / "recordings" if plan.record else None
 
         def admit(cell: CellInfo) -> str:
-            return cell.mismatch(code, plan.sim_flags, hashes, plan.policies)
+            return cell.mismatch(code, plan.sim_flags, hashes, plan.policies, plan.perception_flags)
 
         pool = CellPool(
             cells, cell_manifest, plan.out_dir / "logs", record_dir=recordings,
@@ -448,6 +465,7 @@ def add_bench_args(parser: argparse.ArgumentParser) -> None:
         "--console-port", type=int, default=CONSOLE_PORT,
         help=f"port of the console for --policies human (default {CONSOLE_PORT})",
     )  # fmt: skip
+    add_segmentation_arg(parser)
     add_secure_arg(parser)
     add_vlm_args(parser, with_defaults=False)
 
@@ -465,6 +483,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
         served = [s.name for s in manifest.services]
         unknown = [p for p in policies if K.policy_service(p) not in served]
+        if args.segmentation != "gt" and "oracle" in policies:
+            raise ConfigError(
+                "the ORACLE names the simulator's objects, which perception's own ids do not: "
+                f"run it with --segmentation gt, not {args.segmentation}"
+            )
         if not policies or unknown:
             available = [n.removeprefix("policy/") for n in served if n.startswith("policy/")]
             raise ConfigError(
@@ -479,7 +502,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             depth_noise=args.depth_noise, allow_code_change=args.allow_code_change,
             vlm_backend=args.vlm_backend or "none", vlm_model=args.vlm_model or "",
             record=args.record, connect=args.connect, listen=args.listen, secure=args.secure,
-            console_port=args.console_port,
+            console_port=args.console_port, segmentation=args.segmentation,
         )  # fmt: skip
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)

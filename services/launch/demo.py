@@ -21,6 +21,11 @@ from services.launch.manifest import Manifest, load_manifest
 from services.launch.secure import add_secure_arg
 from services.launch.supervisor import Supervisor
 from services.launch.up import DEFAULT_MANIFEST, manifest_path, stop_on_signals
+from services.perception.backends import (
+    add_segmentation_arg,
+    perception_flags,
+    with_perception_flags,
+)
 from services.sim.variation import add_variation_args, sim_flags, with_sim_flags
 from services.vlm_gateway.config import add_vlm_args, vlm_flags, with_vlm_flags
 
@@ -62,6 +67,7 @@ def add_demo_args(parser: argparse.ArgumentParser) -> None:
         parser, perturb_mm=0.0, perturb_deg=0.0,
         why="; the demo shows the scene as its file has it",
     )  # fmt: skip
+    add_segmentation_arg(parser)
     add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
     add_secure_arg(parser)
@@ -97,6 +103,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     try:
         manifest = with_sim_flags(load_manifest(manifest_path(args.manifest)), sim_flags(args))
         manifest = with_sim_flags(manifest, scene_flags(args))
+        manifest = with_perception_flags(manifest, perception_flags(args))
         manifest = with_vlm_flags(manifest, vlm_flags(args))
         K.check_name(args.ns, "namespace")
         check_policy(manifest, args.policy)

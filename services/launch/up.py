@@ -21,6 +21,11 @@ from services.launch.manifest import Manifest, check_modules, load_manifest
 from services.launch.secure import add_secure_arg
 from services.launch.status import HEALTH_TIMEOUT_S, format_status, service_status
 from services.launch.supervisor import REPO_ROOT, Supervisor
+from services.perception.backends import (
+    add_segmentation_arg,
+    perception_flags,
+    with_perception_flags,
+)
 from services.vlm_gateway.config import add_vlm_args, vlm_flags, with_vlm_flags
 
 DEFAULT_PORT = 7447
@@ -98,6 +103,7 @@ def add_up_args(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_READY_TIMEOUT_S,
         help=f"how long to wait for every service [s] (default {DEFAULT_READY_TIMEOUT_S:g})",
     )
+    add_segmentation_arg(parser)
     add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
     add_secure_arg(parser)
@@ -115,6 +121,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         check_name(args.ns, "namespace")
         manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
+        manifest = with_perception_flags(manifest, perception_flags(args))
         check_modules(manifest, [str(REPO_ROOT), *sys.path])
         manifest, console = with_console(manifest, *args_of(args))
     except TorcError as exc:

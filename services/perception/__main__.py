@@ -4,9 +4,11 @@ import argparse
 import sys
 
 from services.common.runtime import service_main
+from services.perception.backends import BACKENDS
 from services.perception.boundaries import BoundaryConfig
 from services.perception.occlusion import VolumeConfig
 from services.perception.pointcloud import CloudConfig
+from services.perception.segmentation import Segmenter
 from services.perception.service import PerceptionService
 
 
@@ -40,6 +42,12 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         "--dilation-px", type=int, default=BoundaryConfig.dilation_px,
         help=f"mask dilation for object adjacency [px] (default {BoundaryConfig.dilation_px})",
     )  # fmt: skip
+    parser.add_argument(
+        "--segmentation", choices=BACKENDS, default="gt",
+        help="object masks and target: gt = the simulator's segmentation and target id; "
+        "classical = segment the RGB-D image and find the target by its description "
+        "(default gt)",
+    )  # fmt: skip
 
 
 def build(args: argparse.Namespace) -> PerceptionService:
@@ -50,6 +58,7 @@ def build(args: argparse.Namespace) -> PerceptionService:
             lower_m=args.volume_lower_m, upper_m=args.volume_upper_m, voxel_m=args.volume_voxel_m
         ),
         boundary=BoundaryConfig(dilation_px=args.dilation_px),
+        segmenter=Segmenter(args.segmentation),
     )
 
 

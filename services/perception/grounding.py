@@ -56,12 +56,15 @@ class GroundingConfig:
         size_weight: how much the size rank among the segments of the named colour
             (0 = the smallest, 1 = the largest) counts against the colour distance.
         kind_weight: how much a boxiness unlike the kind word's counts (per unit).
+        max_kind_mismatch: a segment whose boxiness differs more from the kind word's is
+            not the target (a box is not "the cylinder").
         min_pixels: segments with fewer pixels are not scored.
     """
 
     max_colour_distance: float = 28.0
     size_weight: float = 30.0
     kind_weight: float = 30.0
+    max_kind_mismatch: float = 0.6
     min_pixels: int = 30
 
 
@@ -148,8 +151,8 @@ def ground(
     c = config or GroundingConfig()
     colour, size, kind = words(description)
     boxy = boxy or {}
-    ids, counts = np.unique(labels[labels > 0], return_counts=True)
-    ids = [int(i) for i, n in zip(ids, counts, strict=True) if n >= c.min_pixels]
+    found, counts = np.unique(labels[labels > 0], return_counts=True)
+    ids = [int(i) for i, n in zip(found, counts, strict=True) if n >= c.min_pixels]
     if not ids:
         return Grounding(0, 0.0, "no segment to match")
     if colour is None:
@@ -170,8 +173,12 @@ def ground(
         score = d + c.size_weight * (rank[i] if size < 0 else 1.0 - rank[i] if size > 0 else 0.0)
         b = boxy.get(i)
         if kind is not None and b is not None:
+            if abs(b - kind) > c.max_kind_mismatch:
+                continue
             score += c.kind_weight * abs(b - kind)
         scores[i] = score
+    if not scores:
+        return Grounding(0, 0.0, f"no {colour} segment of that kind in view")
     ranked = sorted(scores, key=scores.__getitem__)
     best = ranked[0]
     if len(ranked) == 1:

@@ -14,6 +14,7 @@ from services.common.visibility import seen_min_pixels
 from services.perception.boundaries import BoundaryConfig, mask_boundaries
 from services.perception.occlusion import OcclusionGrid, VolumeConfig
 from services.perception.pointcloud import CloudConfig, object_clouds
+from services.perception.segmentation import Segmenter
 
 
 def _xyz(v: np.ndarray) -> tuple[float, float, float]:
@@ -68,16 +69,18 @@ def check_observation(obs: m.Observation) -> None:
 class PerceptionService(Service):
     """Back-projects each instance segment of an RGB-D frame and keeps the episode's volume.
 
-    In simulation the segmentation is the simulator's ground truth; a learned
-    segmentation backend for real images plugs in before `object_clouds`. Frames of one
-    `episode_id` fuse into one occlusion volume; a new id starts a fresh one, and "" gives
-    the volume of the frame alone without touching the episode's.
+    The object masks and the target come from `segmenter` (`segmentation.py`): the
+    simulator's ground truth (the default), or the classical RGB-D backend that reads only
+    the images. Frames of one `episode_id` fuse into one occlusion volume (and keep their
+    objects' ids); a new id starts a fresh one, and "" gives the volume of the frame alone
+    without touching the episode's.
 
     Args:
         config: point-cloud extraction settings.
         instance: service instance name.
         volume: occlusion grid settings.
         boundary: mask-boundary settings.
+        segmenter: where masks and target come from (default: the simulator's truth).
     """
 
     name = K.PERCEPTION
@@ -88,8 +91,10 @@ class PerceptionService(Service):
         instance: str = "0",
         volume: VolumeConfig | None = None,
         boundary: BoundaryConfig | None = None,
+        segmenter: Segmenter | None = None,
     ) -> None:
         super().__init__(instance)
+        self.segmenter = segmenter or Segmenter()
         self.config = config or CloudConfig()
         self.volume = volume or VolumeConfig()
         self.boundary = boundary or BoundaryConfig()
@@ -107,7 +112,7 @@ class PerceptionService(Service):
         with self._lock:
             episode, frames = self._episode_id, self._grid.frames
         return {
-            "segmentation": "ground-truth instance ids from the observation",
+            "segmentation": self.segmenter.describe(),
             "occlusion_volume": (
                 f"{nx}x{ny}x{nz} voxels of {v.voxel_m} m from {v.lower_m} to {v.upper_m} m, "
                 f"surface band {v.surface_band_m} m"
@@ -124,8 +129,10 @@ class PerceptionService(Service):
         """
         obs = request.observation
         check_observation(obs)
+        with self._lock:  # the segmenter's tracker is the episode's, like the grid
+            labels = self.segmenter.labels(request)
         clouds = object_clouds(
-            obs.depth_m, obs.segmentation, obs.camera.K, obs.camera.T_world_camera, self.config
+            obs.depth_m, labels, obs.camera.K, obs.camera.T_world_camera, self.config
         )
         objects = [
             m.ObjectSegment(
@@ -139,7 +146,8 @@ class PerceptionService(Service):
             for c in clouds
             if len(c.points_world) > 0
         ]
-        target = next((o for o in objects if o.object_id == request.target_id), None)
+        belief = self.segmenter.target(request, labels, clouds)
+        target = next((o for o in objects if o.object_id == belief.object_id), None)
         h, w = obs.depth_m.shape
         need = seen_min_pixels(w, h, self.config.min_pixels_visible)
         visible = target is not None and target.pixel_count >= need
@@ -147,21 +155,23 @@ class PerceptionService(Service):
         return m.SceneState(
             stamp_s=obs.stamp_s,
             objects=objects,
-            labels=np.ascontiguousarray(obs.segmentation, dtype=np.int32),
-            target_id=request.target_id,
+            labels=labels,
+            target_id=belief.object_id,
             target_visible=bool(visible),
             camera_position_world=(float(eye[0]), float(eye[1]), float(eye[2])),
-            occlusion=self._occlusion(request),
+            occlusion=self._occlusion(request, labels),
             boundaries=mask_boundaries(
                 obs.depth_m,
-                obs.segmentation,
+                labels,
                 obs.camera.K,
                 obs.camera.T_world_camera,
                 self.boundary,
             ),
+            world_ids=self.segmenter.world_ids,
+            target_confidence=belief.confidence if visible else 0.0,
         )
 
-    def _occlusion(self, request: m.PerceiveRequest) -> m.OcclusionVolume:
+    def _occlusion(self, request: m.PerceiveRequest, labels: np.ndarray) -> m.OcclusionVolume:
         """Fuse the frame into its episode's grid ("" = a fresh grid) and encode it."""
         obs = request.observation
         with self._lock:
@@ -173,5 +183,5 @@ class PerceptionService(Service):
             else:
                 grid = self._scratch
                 grid.reset()
-            grid.integrate(obs.depth_m, obs.segmentation, obs.camera.K, obs.camera.T_world_camera)
+            grid.integrate(obs.depth_m, labels, obs.camera.K, obs.camera.T_world_camera)
             return grid.to_message()

@@ -36,7 +36,7 @@ from services.planner.labelled_image import labelled_png
 from services.planner.labels_png import encode_labels
 from services.planner.overlay import png_bytes
 from services.planner.recorder import EpisodeRecorder
-from services.planner.select_request import candidates_of, select_request
+from services.planner.select_request import candidates_of, in_bin, select_request
 from services.planner.step_picture import (
     DIRECT,
     DIRECT_TEXT,
@@ -228,7 +228,11 @@ class Executive:
                 K.PERCEPTION,
                 keys.endpoint(K.PERCEPTION, K.PERCEIVE),
                 m.PerceiveRequest(
-                    observation=obs, target_id=info.target_id, episode_id=st.request.episode_id
+                    observation=obs,
+                    target_id=info.target_id,
+                    episode_id=st.request.episode_id,
+                    target_description=info.target_description,
+                    table_z_m=info.table_z_m,
                 ),
                 m.SceneState,
                 to.perceive_s,
@@ -247,7 +251,7 @@ class Executive:
         except TorcError as exc:
             raise StepFailed(f"step {step}: sensing or grasp planning failed: {exc}") from exc
         policy = self.policy
-        in_bin = set(st.removed)  # before this step's pick: greyed out in the step picture
+        bin_ids = set(in_bin(st, scene))  # before this step's pick: greyed in the picture
         excluded: set[int] = set()
         failures: list[str] = []
         # The labelled image is drawn once, and only when a policy that reads it is asked.
@@ -286,7 +290,8 @@ class Executive:
                 raise StepFailed(f"step {step}: motion planning failed: {exc}") from exc
         else:
             raise StepFailed(f"step {step}: no chosen object could be planned: {failures}")
-        result = self._execute(st, times, pick.segments, choice, step)
+        expected = choice if scene.world_ids else 0  # the sim knows objects by its own ids
+        result = self._execute(st, times, pick.segments, expected, step)
         record = self._record(
             st,
             step,
@@ -295,7 +300,7 @@ class Executive:
             grasps[pick.grasp_index],
             result,
             rationale,
-            scene.target_visible,
+            scene,
             times,
             t0,
         )
@@ -306,7 +311,7 @@ class Executive:
         record = dataclasses.replace(record, vlm=vlm, fallback=fallback)
         record = with_times(record, times, time.perf_counter() - t0)
         grasp = grasps[pick.grasp_index]
-        snapshot = self._snapshot(obs, info, scene, plan, reply, record, grasp, in_bin, excluded)
+        snapshot = self._snapshot(obs, info, scene, plan, reply, record, grasp, bin_ids, excluded)
         return record, snapshot
 
     def _choose(
@@ -320,11 +325,11 @@ class Executive:
         image: Callable[[], bytes] = bytes,
         labels: Callable[[], bytes] = bytes,
     ) -> m.SelectReply:
-        info = st.info
-        target = plan.for_object(info.target_id)
-        if target is not None and target.grasps and info.target_id not in excluded:
-            return m.SelectReply(object_id=info.target_id, policy=DIRECT, rationale=DIRECT_TEXT)
-        candidates = candidates_of(info, scene, plan, excluded | st.removed)
+        info, believed = st.info, scene.target_id  # the target, or perception's belief
+        target = plan.for_object(believed) if believed else None
+        if target is not None and target.grasps and believed not in excluded:
+            return m.SelectReply(object_id=believed, policy=DIRECT, rationale=DIRECT_TEXT)
+        candidates = candidates_of(info, scene, plan, excluded | in_bin(st, scene))
         if not candidates:
             raise EpisodeOver("no_graspable_object", "no object has a valid, plannable grasp")
         request = select_request(st, scene, plan, candidates, image())
@@ -387,17 +392,20 @@ class Executive:
             raise StepFailed(f"step {step}: moving to the observe pose failed: {back.reason}")
         return back
 
-    def _record(self, st, step, policy, choice, grasp, result, rationale, visible, times, t0):
+    def _record(self, st, step, policy, choice, grasp, result, rationale, scene, times, t0):
+        """The step's record; the simulator's result decides the outcome (with perception's
+        own ids, the object the gripper held stands for the choice)."""
         info = st.info
         target = info.target_id
+        world = choice if scene.world_ids else result.held_object_id
         st.picks += 1
         st.removed = set(result.in_bin_ids)
         st.dropped |= {i for i in result.dropped_ids if i != target}
-        name = info.object_names.get(choice, "")
+        name = info.object_names.get(world, "")
         if target in result.dropped_ids:
             raise EpisodeOver("step_failed", "the target fell off the table")
-        if choice in result.in_bin_ids:
-            outcome = "picked_target" if choice == target else "picked"
+        if world and world in result.in_bin_ids:
+            outcome = "picked_target" if world == target else "picked"
         elif result.held_object_id == 0:
             outcome = "grasp_missed"
         elif result.reason:
@@ -407,7 +415,7 @@ class Executive:
         detail = result.reason or rationale
         return m.StepRecord(
             step=step,
-            policy=policy if choice != target else DIRECT,
+            policy=policy if choice != scene.target_id else DIRECT,
             object_id=choice,
             object_name=name,
             grasp_score=grasp.score,
@@ -415,10 +423,11 @@ class Executive:
             detail=detail,
             picks=st.picks,
             drops=len(st.dropped),
-            target_visible=visible,
+            target_visible=scene.target_visible,
             service_s=dict(times),
             step_s=time.perf_counter() - t0,
             disturbed_ids=list(result.disturbed_ids),
+            believed_target_id=scene.target_id if scene.target_visible else 0,
         )
 
     def _snapshot(
@@ -431,5 +440,5 @@ class Executive:
         view = step_view(info, scene, plan, reply, record, in_bin, excluded, where)
         picture = draw_step(obs.rgb, scene.labels, view)
         if reply.graph:
-            picture = draw_graph(picture, scene.labels, reply.graph, info.target_id, reply.path)
+            picture = draw_graph(picture, scene.labels, reply.graph, scene.target_id, reply.path)
         return png_bytes(picture)

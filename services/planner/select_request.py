@@ -10,21 +10,35 @@ from protocol import messages as m
 from services.planner.episode import EpisodeState
 
 
+def in_bin(st: EpisodeState, scene: m.SceneState) -> set[int]:
+    """The objects in the bin, in the ids of `scene` (none when perception numbers the
+    objects itself: the simulator's ids of what is in the bin name other segments, and
+    perception does not see into the bin)."""
+    return st.removed if scene.world_ids else set()
+
+
+def names(info: m.EpisodeInfo, scene: m.SceneState) -> dict[int, str]:
+    """Object id -> name, where the ids of `scene` are the scene file's (else none known)."""
+    return info.object_names if scene.world_ids else {}
+
+
 def candidates_of(
     info: m.EpisodeInfo, scene: m.SceneState, plan: m.GraspPlan, removed: set[int]
 ) -> list[m.Candidate]:
-    """The non-target objects with a valid grasp, less `removed` (in the bin, or excluded)."""
+    """The objects with a valid grasp but the believed target, less `removed` (in the bin,
+    or excluded)."""
     pixels = {o.object_id: o.pixel_count for o in scene.objects}
+    known = names(info, scene)
     return [
         m.Candidate(
             object_id=g.object_id,
-            name=info.object_names.get(g.object_id, ""),
+            name=known.get(g.object_id, ""),
             best_score=g.grasps[0].score,
             n_grasps=len(g.grasps),
             pixel_count=pixels.get(g.object_id, 0),
         )
         for g in plan.objects
-        if g.grasps and g.object_id not in removed and g.object_id != info.target_id
+        if g.grasps and g.object_id not in removed and g.object_id != scene.target_id
     ]
 
 
@@ -44,7 +58,7 @@ def select_request(
         candidates: the objects the policy may choose.
         labelled_png: the labelled camera image for policies that read it (else empty).
     """
-    on_table = {o.object_id for o in scene.objects} - st.removed
+    on_table = {o.object_id for o in scene.objects} - in_bin(st, scene)
     graspable = {g.object_id for g in plan.objects if g.grasps}
     blocked_by = [
         m.BlockedBy(blocked=g.object_id, blocker=b, weight=w)
@@ -57,7 +71,7 @@ def select_request(
     return m.SelectRequest(
         episode_id=st.request.episode_id,
         step=len(st.steps),
-        target_id=st.info.target_id,
+        target_id=scene.target_id,
         target_description=st.info.target_description,
         target_visible=scene.target_visible,
         candidates=candidates,

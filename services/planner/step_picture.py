@@ -20,6 +20,7 @@ import numpy as np
 
 from protocol import messages as m
 from services.planner.overlay import colour
+from services.planner.select_request import names
 
 DIRECT = "target"  # SelectReply.policy and StepRecord.policy when the executive picked the target
 DIRECT_TEXT = "target graspable: picked directly"
@@ -145,16 +146,16 @@ def step_view(
         grasp_px: the chosen grasp in the image (see `grasp_pixels`).
     """
     bin_ids = set(in_bin)
-    name = info.object_names.get(record.object_id, "")
+    name = record.object_name  # the object the step moved, when the simulator says which
     return StepView(
         title=f"step {record.step}: object {record.object_id}" + (f" ({name})" if name else ""),
         chooser=chooser_text(reply),
-        target_id=info.target_id,
+        target_id=scene.target_id,
         target_visible=scene.target_visible,
         chosen_id=record.object_id,
         graspable=frozenset(set(plan.graspable_ids()) - bin_ids),
         unplannable=frozenset(unplannable),
-        in_bin={i: info.object_names.get(i, "") for i in sorted(bin_ids)},
+        in_bin={i: names(info, scene).get(i, "") for i in sorted(bin_ids)},
         outcome=outcome_text(record),
         reason=record.detail,
         grasp_px=grasp_px,

@@ -1,8 +1,9 @@
 """The flags that vary a trial's world: initial-pose perturbation and depth noise.
 
-One definition for `python -m services.sim`, `torc bench` and `torc demo`: the commands
-parse the same flags (each with its own defaults) and hand them on to the simulator
-process of their manifest with `with_sim_flags`.
+One definition for `python -m services.sim`, `torc bench`, `torc cell` and `torc demo`: the
+commands parse the same flags (each with its own defaults) and hand them on to the
+simulator process of their manifest with `with_sim_flags`. (Perception's ``--segmentation``
+travels the same way: `services.perception.backends`.)
 """
 
 from __future__ import annotations
