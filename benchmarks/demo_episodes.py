@@ -25,21 +25,27 @@ from services.launch.supervisor import Supervisor
 
 
 def resident_mb(pids: dict[str, int]) -> dict[str, float]:
-    """Resident set size [MB] of each live process (VmRSS from /proc)."""
+    """Private resident memory [MB] of each live process: RssAnon + RssFile from /proc.
+
+    Zenoh's shared-memory pools (RssShmem, 16 MiB per session and per peer it maps) are
+    left out: their pages fill as the pools' rings are first used, in every process that
+    maps them, which reads as growth of each service without being its memory.
+    """
     out = {}
     for name, pid in pids.items():
         try:
             status = Path(f"/proc/{pid}/status").read_text()
         except OSError:
             continue
-        rss = [line.split()[1] for line in status.splitlines() if line.startswith("VmRSS:")]
-        out[name] = int(rss[0]) / 1024 if rss else 0.0
+        fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+        kb = sum(int(fields.get(k, "0 kB").split()[0]) for k in ("RssAnon", "RssFile"))
+        out[name] = kb / 1024
     return out
 
 
 def print_memory(first: dict[str, float], last: dict[str, float], n: int) -> None:
     """One line per service: RSS after episode 1 and after episode `n`, and the change."""
-    print(f"resident memory [MB] after episode 1 -> after episode {n}:")
+    print(f"private resident memory (RssAnon + RssFile) [MB] after episode 1 -> {n}:")
     for name in sorted(first):
         if name in last:
             change = 100.0 * (last[name] - first[name]) / max(first[name], 1e-9)
