@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from services.common.runtime import service_main
-from services.perception.backends import BACKENDS
+from services.perception.backends import add_segmentation_arg
 from services.perception.boundaries import BoundaryConfig
 from services.perception.occlusion import VolumeConfig
 from services.perception.pointcloud import CloudConfig
@@ -42,12 +42,7 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         "--dilation-px", type=int, default=BoundaryConfig.dilation_px,
         help=f"mask dilation for object adjacency [px] (default {BoundaryConfig.dilation_px})",
     )  # fmt: skip
-    parser.add_argument(
-        "--segmentation", choices=BACKENDS, default="gt",
-        help="object masks and target: gt = the simulator's segmentation and target id; "
-        "classical = segment the RGB-D image and find the target by its description "
-        "(default gt)",
-    )  # fmt: skip
+    add_segmentation_arg(parser)
 
 
 def build(args: argparse.Namespace) -> PerceptionService:
