@@ -3,6 +3,10 @@ PY ?= $(shell command -v python3.11 || echo python3.11)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The GPU server's segmenter stack (torch, transformers, sam2; ~5 GB). GPU_STACK=0 leaves it
+# out: the segmenter then starts unready and its tests are skipped, saying why.
+GPU_STACK ?= 1
+SAM2 := sam2==1.1.0
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
@@ -10,13 +14,17 @@ export PYTHONUNBUFFERED := 1
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml requirements.lock
+$(STAMP): pyproject.toml requirements.lock requirements-gpu.lock
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
 		{ echo "torc needs Python 3.11 (set PY=/path/to/python3.11)"; exit 1; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements.lock
 	$(BIN)/python -m pip install -q --no-deps -e .
+	if [ "$(GPU_STACK)" = 1 ]; then \
+		$(BIN)/python -m pip install -q -c requirements.lock -r requirements-gpu.lock && \
+		SAM2_BUILD_CUDA=0 $(BIN)/python -m pip install -q --no-deps --no-build-isolation $(SAM2); \
+	fi
 	touch $(STAMP)
 
 demo: setup

@@ -15,15 +15,16 @@ ROOT = "torc"
 _NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 # Services and their endpoints.
-SIM, PERCEPTION, GRASP, MOTION, PLANNER, VLM = (
+SIM, PERCEPTION, GRASP, MOTION, PLANNER, VLM, SEGMENTER = (
     "sim",
     "perception",
     "grasp",
     "motion",
     "planner",
     "vlm_gateway",
+    "segmenter",  # the GPU server's learned segmentation (perception's `remote` backend)
 )
-SERVICES = (SIM, PERCEPTION, GRASP, MOTION, PLANNER, VLM)
+SERVICES = (SIM, PERCEPTION, GRASP, MOTION, PLANNER, VLM, SEGMENTER)
 
 HEALTH = "health"
 SIM_OBSERVE, SIM_EXECUTE, SIM_RESET, SIM_EPISODE = "observe", "execute", "reset", "episode"
@@ -40,6 +41,7 @@ HUMAN_PROMPT, HUMAN_PENDING, HUMAN_ANSWER = "prompt", "pending", "answer"
 CONSOLE = "console"  # the web console (a viewer with controls)
 CELL = "cell"  # a benchmark cell a host announces (`torc cell`): health only
 VLM_GENERATE = "generate"
+SEGMENT = "segment"
 
 
 def check_name(value: str, what: str) -> str:

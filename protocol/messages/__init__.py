@@ -48,6 +48,7 @@ from protocol.messages.scene import (
     SimState,
     SimStateRequest,
 )
+from protocol.messages.segment import SegmentReply, SegmentRequest
 from protocol.messages.sensing import CameraInfo, Observation, ObserveRequest
 from protocol.messages.vlm import VlmImage, VlmReply, VlmRequest
 from protocol.messages.volume import Boundary, BoundarySide, OcclusionVolume
@@ -94,6 +95,8 @@ __all__ = [
     "SceneDocumentRequest",
     "SceneState",
     "SegmentName",
+    "SegmentReply",
+    "SegmentRequest",
     "SelectReply",
     "SelectRequest",
     "SetPolicyReply",

@@ -144,9 +144,13 @@ def _router_doc(access_control: dict[str, Any], listen: str) -> dict[str, Any]:
 
 
 def _default_services(extra: list[str] | None = None) -> list[str]:
+    """The default manifest's services, the segmenter (`--segmentation remote` adds it to
+    any manifest), then `extra`."""
+    from protocol import keys as K
     from services.launch.manifest import DEFAULT_MANIFEST
 
-    return [s.name for s in DEFAULT_MANIFEST.services] + list(extra or [])
+    names = [s.name for s in DEFAULT_MANIFEST.services]
+    return list(dict.fromkeys([*names, K.SEGMENTER, *(extra or [])]))
 
 
 def reference(out: Path) -> list[Path]:

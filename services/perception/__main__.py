@@ -54,6 +54,7 @@ def build(args: argparse.Namespace) -> PerceptionService:
         ),
         boundary=BoundaryConfig(dilation_px=args.dilation_px),
         segmenter=Segmenter(args.segmentation),
+        ns=args.ns,
     )
 
 

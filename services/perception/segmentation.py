@@ -4,22 +4,32 @@
 instance ids, and the target by the id the episode gives. `classical` segments the RGB-D
 frame itself (`segment_classical`), keeps one id per object over an episode
 (`segment_tracker`) and finds the target by its description (`grounding`): nothing of the
-simulator's truth is read, so it runs on any RGB-D camera.
+simulator's truth is read, so it runs on any RGB-D camera. `remote` asks the GPU server's
+segmenter (`services.segmenter`, Grounded SAM 2) for the masks and the target, and keeps
+one id per object over an episode like `classical`.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from protocol import keys as K
 from protocol import messages as m
+from protocol.deadlines import deadline
+from protocol.errors import InvalidRequest, ServiceUnavailable
 from services.perception.backends import BACKENDS
 from services.perception.grounding import GroundingConfig, boxiness, ground
 from services.perception.pointcloud import ObjectCloud
 from services.perception.segment_classical import ClassicalConfig, segment
 from services.perception.segment_tracker import Tracker
+
+SEGMENT_TIMEOUT_S = 15.0  # one frame on the GPU server, at most (less when the caller's is)
+DEADLINE_MARGIN_S = 1.0  # left of the caller's budget to build the scene state
 
 
 @dataclass(frozen=True)
@@ -35,11 +45,24 @@ class Target:
     confidence: float
 
 
+@dataclass(frozen=True)
+class Frame:
+    """One frame's object labels, and the target when the backend names it with them.
+
+    Attributes:
+        labels: HxW int32 object labels (0 = none).
+        target: the remote segmenter's target; None: found from the objects (`target`).
+    """
+
+    labels: np.ndarray
+    target: Target | None = None
+
+
 class Segmenter:
     """One backend's masks and target for the frames of one episode after another.
 
     Args:
-        backend: "gt" or "classical".
+        backend: "gt", "classical" or "remote".
         classical: settings of the classical segmentation.
         grounding: settings of the target matcher.
 
@@ -60,6 +83,13 @@ class Segmenter:
         self.grounding = grounding or GroundingConfig()
         self._episode_id = ""
         self._tracker = Tracker()
+        self._client: Any = None  # the bus, for `remote`
+        self._segment_key = ""
+
+    def connect(self, client: Any, ns: str) -> None:
+        """The bus client and cell namespace `remote` reaches the segmenter through."""
+        self._client = client
+        self._segment_key = K.Keys(ns).endpoint(K.SEGMENTER, K.SEGMENT)
 
     @property
     def world_ids(self) -> bool:
@@ -70,34 +100,85 @@ class Segmenter:
         """One line for the health reply."""
         if self.world_ids:
             return "gt: the simulator's instance ids, the target by its id"
+        if self.backend == "remote":
+            return f"remote: the GPU server's segmenter ({self._segment_key or 'not connected'})"
         return "classical: RGB-D segmentation, ids tracked per episode, target by its words"
 
-    def labels(self, request: m.PerceiveRequest) -> np.ndarray:
-        """The frame's HxW int32 object labels (0 = none).
+    def frame(self, request: m.PerceiveRequest) -> Frame:
+        """The frame's object labels (and, with `remote`, its target).
 
-        With `classical`, frames of one `episode_id` keep their objects' ids; a new id
-        starts over, and "" numbers the frame alone without touching the episode's ids.
+        Without the simulator's ids, frames of one `episode_id` keep their objects' ids; a
+        new id starts over, and "" numbers the frame alone without touching the episode's.
+
+        Raises:
+            ServiceUnavailable, RequestTimeout: `remote` and the segmenter is not there, has
+                no model, or did not answer in time.
+            InvalidRequest: `remote` and the segmenter's labels do not fit the image.
         """
         obs = request.observation
         if self.world_ids:
-            return np.ascontiguousarray(obs.segmentation, dtype=np.int32)
-        z = request.table_z_m
-        table_z = float(z) if z is not None and math.isfinite(z) else None
-        raw = segment(obs.rgb, obs.depth_m, obs.camera.K, obs.camera.T_world_camera, table_z,
-                      self.classical)  # fmt: skip
+            return Frame(np.ascontiguousarray(obs.segmentation, dtype=np.int32))
+        if self.backend == "remote":
+            reply = self._segment_remote(request)
+            raw, target_label = reply.labels, reply.target_label
+        else:
+            z = request.table_z_m
+            table_z = float(z) if z is not None and math.isfinite(z) else None
+            raw = segment(obs.rgb, obs.depth_m, obs.camera.K, obs.camera.T_world_camera,
+                          table_z, self.classical)  # fmt: skip
+        tracker = self._tracker
         if not request.episode_id:
-            return Tracker().update(raw, obs.depth_m, obs.camera.K, obs.camera.T_world_camera)
-        if request.episode_id != self._episode_id:
+            tracker = Tracker()
+        elif request.episode_id != self._episode_id:
             self._tracker.reset()
             self._episode_id = request.episode_id
-        return self._tracker.update(raw, obs.depth_m, obs.camera.K, obs.camera.T_world_camera)
+        labels = tracker.update(raw, obs.depth_m, obs.camera.K, obs.camera.T_world_camera)
+        if self.backend != "remote":
+            return Frame(labels)
+        if target_label == 0:
+            return Frame(labels, Target(0, 0.0))
+        return Frame(labels, Target(int(labels[raw == target_label][0]), reply.target_score))
 
-    def target(
-        self, request: m.PerceiveRequest, labels: np.ndarray, clouds: list[ObjectCloud]
-    ) -> Target:
+    def _segment_remote(self, request: m.PerceiveRequest) -> m.SegmentReply:
+        """The segmenter's answer for this frame, checked against the image."""
+        if self._client is None:
+            raise ServiceUnavailable("perception is not connected to the bus, so no segmenter")
+        budget = min(SEGMENT_TIMEOUT_S, deadline() - time.monotonic() - DEADLINE_MARGIN_S)
+        if budget <= 0:
+            raise ServiceUnavailable("no time left of the caller's budget to ask the segmenter")
+        reply: m.SegmentReply = self._client.call(
+            self._segment_key,
+            m.SegmentRequest(rgb=request.observation.rgb,
+                             target_description=request.target_description),
+            m.SegmentReply,
+            budget,
+        )  # fmt: skip
+        shape = request.observation.rgb.shape[:2]
+        n = len(reply.scores)
+        if (
+            reply.labels.shape != shape
+            or int(reply.labels.min(initial=0)) < 0
+            or (int(reply.labels.max(initial=0)) > n or not 0 <= reply.target_label <= n)
+        ):
+            raise InvalidRequest(
+                f"the segmenter's labels do not fit the image: {reply.labels.shape} for "
+                f"{shape}, {n} objects, target label {reply.target_label}",
+                field="SegmentReply.labels",
+            )
+        if reply.target_label and not (reply.labels == reply.target_label).any():
+            raise InvalidRequest(
+                f"the segmenter's target label {reply.target_label} has no pixels",
+                field="SegmentReply.target_label",
+            )
+        return reply
+
+    def target(self, request: m.PerceiveRequest, frame: Frame, clouds: list[ObjectCloud]) -> Target:
         """Which of the frame's objects is the target."""
+        if frame.target is not None:
+            return frame.target
         if self.world_ids:
             return Target(request.target_id, 1.0)
+        labels = frame.labels
         kept = [c for c in clouds if len(c.points_world) > 1]
         extents = {c.object_id: float(np.ptp(c.points_world, axis=0).max()) for c in kept}
         boxy = {c.object_id: boxiness(c.normals_world) for c in kept}

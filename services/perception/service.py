@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import numpy as np
 
@@ -81,6 +82,7 @@ class PerceptionService(Service):
         volume: occlusion grid settings.
         boundary: mask-boundary settings.
         segmenter: where masks and target come from (default: the simulator's truth).
+        ns: the cell's namespace (where the `remote` segmenter is asked).
     """
 
     name = K.PERCEPTION
@@ -92,8 +94,10 @@ class PerceptionService(Service):
         volume: VolumeConfig | None = None,
         boundary: BoundaryConfig | None = None,
         segmenter: Segmenter | None = None,
+        ns: str = "cell0",
     ) -> None:
         super().__init__(instance)
+        self.ns = ns
         self.segmenter = segmenter or Segmenter()
         self.config = config or CloudConfig()
         self.volume = volume or VolumeConfig()
@@ -105,6 +109,9 @@ class PerceptionService(Service):
 
     def endpoints(self) -> list[Endpoint]:
         return [Endpoint(K.PERCEIVE, m.PerceiveRequest, self.perceive)]
+
+    def on_connect(self, client: Any) -> None:
+        self.segmenter.connect(client, self.ns)
 
     def health_detail(self) -> dict[str, str]:
         v = self.volume
@@ -130,7 +137,8 @@ class PerceptionService(Service):
         obs = request.observation
         check_observation(obs)
         with self._lock:  # the segmenter's tracker is the episode's, like the grid
-            labels = self.segmenter.labels(request)
+            frame = self.segmenter.frame(request)
+        labels = frame.labels
         clouds = object_clouds(
             obs.depth_m, labels, obs.camera.K, obs.camera.T_world_camera, self.config
         )
@@ -146,7 +154,7 @@ class PerceptionService(Service):
             for c in clouds
             if len(c.points_world) > 0
         ]
-        belief = self.segmenter.target(request, labels, clouds)
+        belief = self.segmenter.target(request, frame, clouds)
         target = next((o for o in objects if o.object_id == belief.object_id), None)
         h, w = obs.depth_m.shape
         need = seen_min_pixels(w, h, self.config.min_pixels_visible)

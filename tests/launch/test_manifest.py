@@ -55,12 +55,13 @@ def test_one_machine_toml_equals_default():
 
 
 def test_split_deployment_covers_one_machine():
-    """robot_pc + gpu_server together start every service once; perception and vlm on GPU."""
+    """robot_pc + gpu_server together start every service once; perception, vlm and the
+    segmenter (for `--segmentation remote`, not in the one-machine default) on the GPU."""
     robot = {s.name for s in load_manifest(DEPLOY / "robot_pc.toml").services}
     gpu = {s.name for s in load_manifest(DEPLOY / "gpu_server.toml").services}
-    assert gpu == {"perception", "vlm_gateway"}
+    assert gpu == {"perception", "vlm_gateway", "segmenter"}
     assert robot.isdisjoint(gpu)
-    assert robot | gpu == {s.name for s in DEFAULT_MANIFEST.services}
+    assert robot | gpu == {s.name for s in DEFAULT_MANIFEST.services} | {"segmenter"}
 
 
 def test_instances_replace_slash():

@@ -326,4 +326,12 @@ def all_messages() -> list[object]:
             provider_latency_s=1.4,
             cost_usd=0.0,
         ),
+        m.SegmentRequest(rgb=np.zeros((4, 6, 3), np.uint8), target_description="the red mug"),
+        m.SegmentReply(
+            labels=np.array([[0, 1, 1], [0, 2, 0]], np.int32),
+            scores=[0.9, 0.4],
+            target_label=1,
+            target_score=0.6,
+            model="Grounding DINO + SAM 2 on cuda",
+        ),
     ]

@@ -1,0 +1,1 @@
+"""The GPU server's segmentation service: Grounding DINO boxes, SAM 2 masks (`remote`)."""
