@@ -104,7 +104,8 @@ class BenchPlan:
             and hosts' cells may join it; None: a loopback router for this run's cells only.
         secure: a host folder of ``torc secure init``: TLS and this host's logins.
         console_port: the console's port for HUMAN episodes.
-        segmentation: perception's backend ("gt" or "classical", `services.perception`).
+        segmentation: perception's backend ("gt", "classical" or "remote").
+        grounding: how perception finds the target without ids ("words" or "vlm").
     """
 
     policies: tuple[str, ...]
@@ -126,6 +127,7 @@ class BenchPlan:
     secure: str | None = None
     console_port: int = CONSOLE_PORT
     segmentation: str = "gt"
+    grounding: str = "words"
 
     @property
     def hosts_join(self) -> bool:
@@ -143,8 +145,10 @@ class BenchPlan:
 
     @property
     def perception_flags(self) -> tuple[str, ...]:
-        """The perception flags of every cell: this plan's segmentation."""
-        return perception_flags(argparse.Namespace(segmentation=self.segmentation))
+        """The perception flags of every cell: this plan's segmentation and grounding."""
+        return perception_flags(
+            argparse.Namespace(segmentation=self.segmentation, grounding=self.grounding)
+        )
 
     @property
     def jsonl(self) -> Path:
@@ -232,8 +236,8 @@ def check_policies(pool: CellPool, policies: tuple[str, ...], log) -> tuple[str,
 
 
 def _run_header(plan: BenchPlan) -> dict[str, object]:
-    """The settings every episode of one results folder must share (the segmentation only
-    when it is not the default, so that folders from before it existed still resume)."""
+    """The settings every episode of one results folder must share (the segmentation and
+    grounding only when not the default, so that folders from before them still resume)."""
     header: dict[str, object] = {
         "seed": plan.seed, "max_picks": plan.max_picks, "perturb_mm": plan.perturb_mm,
         "perturb_deg": plan.perturb_deg, "depth_noise": plan.depth_noise,
@@ -241,6 +245,8 @@ def _run_header(plan: BenchPlan) -> dict[str, object]:
     }  # fmt: skip
     if plan.segmentation != "gt":
         header["segmentation"] = plan.segmentation
+    if plan.grounding != "words":
+        header["grounding"] = plan.grounding
     return header
 
 
@@ -503,7 +509,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
             vlm_backend=args.vlm_backend or "none", vlm_model=args.vlm_model or "",
             record=args.record, connect=args.connect, listen=args.listen, secure=args.secure,
             console_port=args.console_port, segmentation=args.segmentation,
+            grounding=args.grounding,
         )  # fmt: skip
+        plan.perception_flags  # noqa: B018 -- refuses --grounding vlm with gt, here once
     except TorcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

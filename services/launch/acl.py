@@ -12,7 +12,7 @@ Everything not allowed here is denied (``default_permission: deny``):
   never receives that service's requests (service identity).
 - Calls (queries, and their replies back) follow `CALLS`: only the planner calls
   sim/execute and sim/reset, only the ORACLE policy and the bench read sim/state and
-  sim/scene, the VLM policies call the gateway, perception calls the segmenter.
+  sim/scene, the VLM policies call the gateway, perception calls the segmenter and the gateway.
 - Subscriptions follow `SUBSCRIBES`; the viewer may only subscribe to the step events.
 - Publications on another service's keys follow `PUBLISHES`: only `torc replay` may put
   recorded step events on the planner's events topic (for the consoles to show).
@@ -48,7 +48,7 @@ CALLS: dict[str, tuple[str, ...]] = {
         "policy/*/**",
         *_HEALTH,
     ),
-    K.PERCEPTION: (f"{K.SEGMENTER}/{K.SEGMENT}",),  # the `remote` backend
+    K.PERCEPTION: (f"{K.SEGMENTER}/{K.SEGMENT}", f"{K.VLM}/{K.VLM_GENERATE}"),  # remote, vlm
     role_of(K.policy_service("oracle")): _PRIVILEGED,
     role_of(K.policy_service("vlm_select")): (f"{K.VLM}/**",),
     role_of(K.policy_service("vlm_grasps")): (f"{K.VLM}/**",),

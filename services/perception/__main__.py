@@ -53,7 +53,7 @@ def build(args: argparse.Namespace) -> PerceptionService:
             lower_m=args.volume_lower_m, upper_m=args.volume_upper_m, voxel_m=args.volume_voxel_m
         ),
         boundary=BoundaryConfig(dilation_px=args.dilation_px),
-        segmenter=Segmenter(args.segmentation),
+        segmenter=Segmenter(args.segmentation, target_by=args.grounding),
         ns=args.ns,
     )
 

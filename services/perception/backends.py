@@ -10,15 +10,17 @@ import argparse
 import dataclasses
 
 from protocol import keys as K
+from protocol.errors import ConfigError
 from services.launch.manifest import Manifest, ServiceSpec
 
 SEGMENTER_SPEC = ServiceSpec(K.SEGMENTER, "services.segmenter")
 
 BACKENDS = ("gt", "classical", "remote")
+GROUNDINGS = ("words", "vlm")
 
 
 def add_segmentation_arg(parser: argparse.ArgumentParser) -> None:
-    """``--segmentation gt|classical|remote`` (default gt)."""
+    """``--segmentation gt|classical|remote`` (default gt), ``--grounding words|vlm``."""
     parser.add_argument(
         "--segmentation", choices=BACKENDS, default="gt",
         help="perception's object masks and target: gt = the simulator's segmentation and "
@@ -26,13 +28,31 @@ def add_segmentation_arg(parser: argparse.ArgumentParser) -> None:
         "description, reading no simulator truth; remote = ask the GPU server's segmenter "
         "(Grounding DINO + SAM 2, `python -m services.segmenter`) for both (default gt)",
     )  # fmt: skip
+    parser.add_argument(
+        "--grounding", choices=GROUNDINGS, default="words",
+        help="how perception finds the target without the simulator's ids: words = the "
+        "backend's own (the description's colour, size and kind words; the segmenter's "
+        "description box with remote); vlm = the VLM gateway points at it (needs a VLM "
+        "backend, e.g. Gemini Robotics-ER; default words)",
+    )  # fmt: skip
 
 
 def perception_flags(args: argparse.Namespace) -> tuple[str, ...]:
-    """The flags that give `python -m services.perception` the segmentation of `args`
-    (none for the default, so that manifests without a perception service still work)."""
+    """The flags that give `python -m services.perception` the segmentation and grounding of
+    `args` (none for the defaults, so that manifests without a perception service work).
+
+    Raises:
+        ConfigError: a grounding other than words with the simulator's segmentation.
+    """
     segmentation = getattr(args, "segmentation", "gt")
-    return () if segmentation == "gt" else ("--segmentation", segmentation)
+    grounding = getattr(args, "grounding", "words")
+    if grounding != "words" and segmentation == "gt":
+        raise ConfigError(
+            f"--grounding {grounding} needs --segmentation classical or remote: with gt the "
+            "target is the simulator's id"
+        )
+    flags = () if segmentation == "gt" else ("--segmentation", segmentation)
+    return flags + (() if grounding == "words" else ("--grounding", grounding))
 
 
 def with_perception_flags(manifest: Manifest, flags: tuple[str, ...]) -> Manifest:

@@ -7,6 +7,9 @@ frame itself (`segment_classical`), keeps one id per object over an episode
 simulator's truth is read, so it runs on any RGB-D camera. `remote` asks the GPU server's
 segmenter (`services.segmenter`, Grounded SAM 2) for the masks and the target, and keeps
 one id per object over an episode like `classical`.
+
+Without the simulator's ids, grounding `vlm` instead asks the VLM gateway to point at the
+described object (`pointing`), and the segment under its points is the target.
 """
 
 from __future__ import annotations
@@ -22,9 +25,10 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.deadlines import deadline
 from protocol.errors import InvalidRequest, ServiceUnavailable
-from services.perception.backends import BACKENDS
+from services.perception.backends import BACKENDS, GROUNDINGS
 from services.perception.grounding import GroundingConfig, boxiness, ground
 from services.perception.pointcloud import ObjectCloud
+from services.perception.pointing import Pointer, PointingConfig, target_at
 from services.perception.segment_classical import ClassicalConfig, segment
 from services.perception.segment_tracker import Tracker
 
@@ -65,9 +69,13 @@ class Segmenter:
         backend: "gt", "classical" or "remote".
         classical: settings of the classical segmentation.
         grounding: settings of the target matcher.
+        target_by: how the target is found without the simulator's ids: "words" (the
+            backend's own: the word matcher, or the remote segmenter's description box)
+            or "vlm" (the VLM gateway points at it).
+        pointing: settings of the "vlm" grounding.
 
     Raises:
-        ValueError: an unknown backend.
+        ValueError: an unknown backend or grounding.
     """
 
     def __init__(
@@ -75,10 +83,16 @@ class Segmenter:
         backend: str = "gt",
         classical: ClassicalConfig | None = None,
         grounding: GroundingConfig | None = None,
+        target_by: str = "words",
+        pointing: PointingConfig | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"segmentation must be one of {BACKENDS}, got {backend!r}")
+        if target_by not in GROUNDINGS:
+            raise ValueError(f"grounding must be one of {GROUNDINGS}, got {target_by!r}")
         self.backend = backend
+        self.target_by = target_by
+        self.pointer = Pointer(pointing)
         self.classical = classical or ClassicalConfig()
         self.grounding = grounding or GroundingConfig()
         self._episode_id = ""
@@ -90,6 +104,7 @@ class Segmenter:
         """The bus client and cell namespace `remote` reaches the segmenter through."""
         self._client = client
         self._segment_key = K.Keys(ns).endpoint(K.SEGMENTER, K.SEGMENT)
+        self.pointer.connect(client, ns)
 
     @property
     def world_ids(self) -> bool:
@@ -100,9 +115,11 @@ class Segmenter:
         """One line for the health reply."""
         if self.world_ids:
             return "gt: the simulator's instance ids, the target by its id"
+        target = "target by its words" if self.target_by == "words" else "target by VLM points"
         if self.backend == "remote":
-            return f"remote: the GPU server's segmenter ({self._segment_key or 'not connected'})"
-        return "classical: RGB-D segmentation, ids tracked per episode, target by its words"
+            where = self._segment_key or "not connected"
+            return f"remote: the GPU server's segmenter ({where}), {target}"
+        return f"classical: RGB-D segmentation, ids tracked per episode, {target}"
 
     def frame(self, request: m.PerceiveRequest) -> Frame:
         """The frame's object labels (and, with `remote`, its target).
@@ -173,11 +190,20 @@ class Segmenter:
         return reply
 
     def target(self, request: m.PerceiveRequest, frame: Frame, clouds: list[ObjectCloud]) -> Target:
-        """Which of the frame's objects is the target."""
-        if frame.target is not None:
-            return frame.target
+        """Which of the frame's objects is the target.
+
+        Raises:
+            ServiceUnavailable, VlmBadAnswer, ...: grounding "vlm" and no points could be had.
+        """
         if self.world_ids:
             return Target(request.target_id, 1.0)
+        if self.target_by == "vlm":
+            obs = request.observation
+            points = self.pointer.point(obs.rgb, request.target_description, request.episode_id)
+            object_id, share = target_at(points, frame.labels, self.pointer.config.window_px)
+            return Target(object_id, share)
+        if frame.target is not None:
+            return frame.target
         labels = frame.labels
         kept = [c for c in clouds if len(c.points_world) > 1]
         extents = {c.object_id: float(np.ptp(c.points_world, axis=0).max()) for c in kept}
