@@ -9,9 +9,14 @@ top and shaded side are one colour; grey objects differ by large lightness steps
 Connected components of the remaining pixels are the instances; cut pixels join the
 nearest instance, specks are dropped.
 
-Known limits: two touching objects of one colour whose faces meet flush (no jump, no
-crease) are one segment; an open mug or bowl seen from above splits into its inside and
-outside (the rim is a depth jump, as an object standing behind another).
+An open mug or bowl seen from above splits at its rim into inside and outside (the rim is
+a depth jump, as an object standing behind another); `_merge_cavities` joins them again: a
+segment is the inside of its main neighbour when it lies behind it at their border, has
+its colour, reaches the same top height (the far rim) and lies, seen from above, within
+the circle of the neighbour's rim (an object standing behind another lies beyond it).
+
+Known limit: two touching objects of one colour whose faces meet flush (no jump, no
+crease) are one segment.
 
 Libraries: OpenCV for the image work it does in C (CIELAB conversion, connected components
 with statistics, the table's convex hull and filled polygon); scipy's
@@ -23,6 +28,7 @@ lose the image neighbourhood the cuts rely on.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -55,6 +61,19 @@ class ClassicalConfig:
         grow_px: cut pixels at most this far from an instance join it [px].
         min_pixels: instances with fewer pixels (in a 640x480 image; scaled with the
             image area) are specks and dropped.
+        cavity_ring_px: the band around a segment where its neighbours are looked for [px].
+        cavity_share: the main neighbour holds at least this share of the object pixels
+            in that band, for the segment to be its inside [-].
+        cavity_rim_m: the inside's top and the neighbour's top differ by at most this [m].
+        cavity_rim_band_m: the neighbour's points this close to its top are its rim [m].
+        cavity_max_radius_m: a rim wider than this is no container's [m].
+        cavity_fit_m: the rim's points lie this close to their fitted circle (median) [m].
+        cavity_margin_m: the rim's circle grown by this for the inside's points [m] (a
+            flared wall's rim band fits a circle a little inside the rim).
+        cavity_inside: at least this share of the inside's points lie within the rim's
+            circle seen from above [-]. The cavity thresholds were chosen on
+            data/unfiltered (other seeds) and the known scenes of the tests, not on
+            data/scenes.
         table: how the table plane is fitted when its height is not given.
     """
 
@@ -71,6 +90,14 @@ class ClassicalConfig:
     lightness_delta: float = 45.0
     grow_px: float = 4.0
     min_pixels: int = 60
+    cavity_ring_px: int = 3
+    cavity_share: float = 0.4
+    cavity_rim_m: float = 0.015
+    cavity_rim_band_m: float = 0.01
+    cavity_max_radius_m: float = 0.15
+    cavity_fit_m: float = 0.004
+    cavity_margin_m: float = 0.01
+    cavity_inside: float = 0.8
     table: TableConfig = field(default_factory=TableConfig)
 
     def __post_init__(self) -> None:
@@ -172,6 +199,88 @@ def _instances(fg: np.ndarray, cut: np.ndarray, min_px: int, grow_px: float) -> 
     return np.where(keep, np.cumsum(keep), 0).astype(np.int32)[grown]
 
 
+def _within_rim(points_xy: np.ndarray, rim_xy: np.ndarray, c: ClassicalConfig) -> bool:
+    """Whether `rim_xy` (a container's rim seen from above, any arc of it) lies on a circle
+    of a container's size, with `cavity_inside` of `points_xy` [m] within it."""
+    if len(rim_xy) < 10 or len(points_xy) == 0:
+        return False
+    x, y = rim_xy[:, 0].astype(np.float64), rim_xy[:, 1].astype(np.float64)
+    # Least-squares circle (Kasa): x^2 + y^2 = 2 cx x + 2 cy y + (R^2 - cx^2 - cy^2).
+    design = np.column_stack([x, y, np.ones_like(x)])
+    (p, q, k), *_ = np.linalg.lstsq(design, x * x + y * y, rcond=None)
+    cx, cy = p / 2.0, q / 2.0
+    radius = math.sqrt(max(k + cx * cx + cy * cy, 0.0))
+    if radius > c.cavity_max_radius_m:
+        return False
+    if np.median(np.abs(np.hypot(x - cx, y - cy) - radius)) > c.cavity_fit_m:
+        return False
+    d = np.hypot(points_xy[:, 0] - cx, points_xy[:, 1] - cy)
+    return bool(np.mean(d <= radius + c.cavity_margin_m) >= c.cavity_inside)
+
+
+def _merge_cavities(
+    labels: np.ndarray, depth: np.ndarray, height: np.ndarray, xy: np.ndarray,
+    colour: np.ndarray, c: ClassicalConfig,
+) -> np.ndarray:  # fmt: skip
+    """`labels` with every segment that is the inside of its main neighbour (an open mug's or
+    bowl's, see the module's docstring) joined to it, renumbered 1..N by first pixel.
+
+    Args:
+        labels: HxW instances (0 = none).
+        depth: HxW depth [m]. height: HxW height above the table [m]. xy: HxWx2 world
+            x, y [m]. colour: HxWx4 `_colour_features`.
+        c: thresholds.
+    """
+    n = int(labels.max())
+    if n < 2:
+        return labels
+    r = c.cavity_ring_px
+    kernel = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+    boxes = ndimage.find_objects(labels)
+    masks = [labels == i for i in range(n + 1)]
+    tops = [float(np.percentile(height[mk], 98)) if mk.any() else 0.0 for mk in masks]
+    parent = np.arange(n + 1)
+    for a in range(1, n + 1):
+        box = boxes[a - 1]
+        if box is None:
+            continue
+        sl = tuple(slice(max(b.start - r, 0), b.stop + r) for b in box)
+        sub, inside = labels[sl], masks[a][sl]
+        ring = cv2.dilate(inside.astype(np.uint8), kernel).astype(bool) & ~inside
+        around = sub[ring]
+        around = around[around > 0]
+        if len(around) == 0:
+            continue
+        ids, counts = np.unique(around, return_counts=True)
+        b = int(ids[np.argmax(counts)])
+        if counts.max() < c.cavity_share * len(around) or abs(tops[a] - tops[b]) > c.cavity_rim_m:
+            continue
+        rim = ring & (sub == b)  # the neighbour's pixels along the border
+        near = inside & cv2.dilate(rim.astype(np.uint8), kernel).astype(bool)
+        if np.median(depth[sl][near]) <= np.median(depth[sl][rim]):
+            continue  # in front of the neighbour (standing on it): not its inside
+        fa, fb = np.median(colour[masks[a]], axis=0), np.median(colour[masks[b]], axis=0)
+        for f in (fa, fb):
+            f[:2] /= max(float(np.hypot(f[0], f[1])), 1e-6)
+        if _colour_edges(fa[None, None], fb[None, None], c)[0, 0]:
+            continue
+        rim_xy = xy[masks[b] & (height > tops[b] - c.cavity_rim_band_m)]
+        if _within_rim(xy[masks[a]], rim_xy, c):
+            parent[a] = b
+    for a in range(1, n + 1):  # follow chains (an inside's inside) to their root
+        root = a
+        while parent[root] != root:
+            root = parent[root]
+        parent[a] = root
+    merged = parent[labels]
+    _, first = np.unique(merged.ravel(), return_index=True)
+    order = np.unique(merged.ravel())[np.argsort(first)]
+    order = order[order > 0]
+    renumber = np.zeros(n + 1, np.int32)
+    renumber[order] = np.arange(1, len(order) + 1, dtype=np.int32)
+    return renumber[merged]
+
+
 def segment(
     rgb: np.ndarray,
     depth_m: np.ndarray,
@@ -240,5 +349,7 @@ def segment(
     colour = _colour_features(rgb[crop])
     cut = _cuts(depth[crop], pts_cam, organized_normals(pts_cam), colour, c)
     min_px = max(1, round(c.min_pixels * h * w / (640 * 480)))
-    labels[crop] = _instances(fg[crop], cut, min_px, c.grow_px)
+    parts = _instances(fg[crop], cut, min_px, c.grow_px)
+    xy = (pts_cam @ R[:2].T + t[:2]).astype(np.float32)
+    labels[crop] = _merge_cavities(parts, depth[crop], height[crop], xy, colour, c)
     return labels

@@ -22,6 +22,7 @@ from services.sim.scene import (
     TableSpec,
     TargetSpec,
 )
+from services.sim.shapes import BowlShape, MugShape
 from services.sim.simulator import OBSERVE_Q, Simulator
 
 MIN_IOU = 0.8  # every object's best segment overlaps it at least this much
@@ -34,8 +35,7 @@ LEFT, RIGHT, BOX, BEHIND, BASE, TOP = 1, 2, 3, 4, 5, 6
 def _scene() -> Scene:
     """Three groups far apart on the table: two same-height boxes touching side by side
     (red, blue), a tall cylinder behind a box (seen from the camera at x < 0), and a small
-    box stacked on a larger one of the same colour. (An open mug seen from above splits
-    into inside and outside: see the module's known limits.)"""
+    box stacked on a larger one of the same colour."""
     items: list[tuple[int, Shape, tuple[float, float, float], tuple]] = [
         (LEFT, BoxShape((0.06, 0.07, 0.10)), (0.60, -0.325, 0.0), RED),
         (RIGHT, BoxShape((0.06, 0.07, 0.10)), (0.60, -0.255, 0.0), BLUE),
@@ -135,3 +135,31 @@ def test_specks_and_bad_inputs():
     assert not segment(rgb, depth, K, T, table_z_m=0.0).any()
     with pytest.raises(InvalidRequest):
         segment(rgb[:64], depth, K, T)
+
+
+MUG, BOWL, MUG_BEHIND = 1, 2, 3
+
+
+def test_an_open_mug_and_bowl_are_one_segment_each_and_a_box_behind_stays_apart():
+    """The rim splits a container's inside from its outside; they are joined again, while a
+    box of the mug's colour and height standing right behind it remains its own object."""
+    items: list[tuple[int, Shape, tuple[float, float, float], tuple]] = [
+        (MUG, MugShape(0.04, 0.10), (0.58, -0.15, 0.0), RED),
+        (BOWL, BowlShape(0.07, 0.06, 0.04), (0.58, 0.15, 0.0), BLUE),
+        (MUG_BEHIND, BoxShape((0.05, 0.08, 0.10)), (0.67, -0.15, 0.0), RED),
+    ]
+    objects = tuple(
+        ObjectSpec(oid, f"object_{oid}", shape, Pose(xyz), 0.2, 0.8, rgba)
+        for oid, shape, xyz, rgba in items
+    )
+    scene = Scene("containers", 0, "", TableSpec(), BinSpec(), TargetSpec(MUG, "the mug"), objects)
+    sim = Simulator(scene, load_robot())
+    sim.reset(OBSERVE_Q)
+    frame = sim.render()
+    sim.close()
+    labels = _labels(frame, scene.table.center_m[2])
+    matches = _matches(labels, frame.segmentation)
+    assert len(np.unique(labels[labels > 0])) == 3, np.unique(labels)
+    for oid in (MUG, BOWL, MUG_BEHIND):
+        _, iou = matches[oid]
+        assert iou >= MIN_IOU, (oid, iou)
