@@ -14,6 +14,7 @@ from protocol import keys as K
 from protocol.bus import Bus
 from protocol.errors import TorcError
 from protocol.messages import HealthRequest
+from services.common.heap import releasing
 from services.common.service import Endpoint, Service
 
 log = logging.getLogger("torc.runtime")
@@ -22,12 +23,18 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def bind(service: Service, bus: Bus, ns: str) -> list[str]:
-    """Serve every endpoint of `service` (plus `health`) on `bus`; return the keys."""
+    """Serve every endpoint of `service` (plus `health`) on `bus`; return the keys.
+
+    Each request handler gives the heap memory it freed back to the system when it ends
+    (`heap.releasing`), so that a service's resident memory stays at its working set.
+    """
     keys = K.Keys(ns)
     served = []
     for ep in [*service.endpoints(), _health(service)]:
         key = keys.endpoint(service.name, ep.name)
-        bus.serve(key, ep.request, ep.handler, control=ep.name == K.HEALTH)
+        health = ep.name == K.HEALTH
+        handler = ep.handler if health else releasing(ep.handler)
+        bus.serve(key, ep.request, handler, control=health)
         served.append(key)
     bus.declare_alive(keys.alive(service.name, service.instance))
     return served
