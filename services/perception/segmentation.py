@@ -34,6 +34,7 @@ from services.perception.segment_tracker import Tracker
 
 SEGMENT_TIMEOUT_S = 15.0  # one frame on the GPU server, at most (less when the caller's is)
 DEADLINE_MARGIN_S = 1.0  # left of the caller's budget to build the scene state
+MAX_REMOTE_SEGMENTS = 1024  # more objects than a table holds: a broken segmenter
 
 
 @dataclass(frozen=True)
@@ -172,6 +173,11 @@ class Segmenter:
         )  # fmt: skip
         shape = request.observation.rgb.shape[:2]
         n = len(reply.scores)
+        if n > MAX_REMOTE_SEGMENTS:
+            raise InvalidRequest(
+                f"the segmenter found {n} objects, at most {MAX_REMOTE_SEGMENTS}",
+                field="SegmentReply.scores",
+            )
         if (
             reply.labels.shape != shape
             or int(reply.labels.min(initial=0)) < 0

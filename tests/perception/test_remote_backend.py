@@ -87,6 +87,7 @@ def test_target_not_found_is_id_zero():
         (_reply(_two_blocks(), 0, n=1), "do not fit"),  # a label past its scores
         (_reply(_two_blocks(), 3, n=3), "has no pixels"),  # a target without pixels
         (_reply(-_two_blocks(), 0), "do not fit"),  # negative labels
+        (_reply(_two_blocks(), 0, n=5000), "at most"),  # absurdly many objects
     ],
 )
 def test_a_reply_that_does_not_fit_the_image_is_refused(reply, match):
