@@ -346,6 +346,18 @@ def test_a_route_lost_while_the_call_is_in_flight_is_a_lost_link(router):
         return _handler(request)
 
     server.serve(KEY, m.ResetRequest, slow)
+    # Declared after KEY on the same session: once it answers, KEY's route is known too,
+    # and KEY has still never answered on this bus.
+    ping = K.Keys("t").endpoint("echo", "ping")
+    server.serve(ping, m.ResetRequest, _handler)
+    deadline = time.monotonic() + 10.0
+    while True:
+        try:
+            client.call(ping, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5.0)
+            break
+        except ServiceUnavailable:
+            assert time.monotonic() < deadline, "the server's keys never reached the client"
+            time.sleep(0.05)
     closer = threading.Timer(1.5, server.session.close)  # gone before it replies
     try:
         closer.start()
