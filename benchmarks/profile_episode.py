@@ -8,6 +8,9 @@ for snakeviz or `python -m pstats`. `--record DIR` also keeps every request and 
 encoded bytes, in call order, for `benchmarks.replay_requests` (a service's speed and
 answers on exactly these inputs, before and after a change).
 
+`--segmentation classical` and `--perturb-mm 3 --perturb-deg 3` reproduce one episode of a
+`torc bench` run with those flags (give the episode's seed from its JSONL record).
+
 Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.profile_episode --scene clutter_0000``.
 """
 
@@ -27,10 +30,12 @@ from protocol import messages as m
 from services.common.service import Service
 from services.grasp.service import GraspService
 from services.motion.service import MotionService
+from services.perception.segmentation import Segmenter
 from services.perception.service import PerceptionService
 from services.planner.local_cell import LocalCell
 from services.planner.policies.dg_select import DgSelectPolicy
 from services.planner.policies.random import RandomPolicy
+from services.sim.perturb import PerturbConfig
 from services.sim.service import SimConfig, SimService
 
 POLICIES = {"random": RandomPolicy, "dg_select": DgSelectPolicy}
@@ -56,13 +61,14 @@ class RecordingCell(LocalCell):
         return reply, epoch
 
 
-def _services(scene: str, policy: str) -> list[Service]:
+def _services(args: argparse.Namespace) -> list[Service]:
+    perturb = PerturbConfig(shift_m=args.perturb_mm / 1000.0, yaw_deg=args.perturb_deg)
     return [
-        SimService(SimConfig(scene=scene)),
-        PerceptionService(),
+        SimService(SimConfig(scene=args.scene, perturb=perturb)),
+        PerceptionService(segmenter=Segmenter(args.segmentation)),
         GraspService(),
         MotionService(),
-        POLICIES[policy](),
+        POLICIES[args.policy](),
     ]
 
 
@@ -74,9 +80,18 @@ def main() -> None:
     parser.add_argument("--max-picks", type=int, default=10, help="pick budget (default 10)")
     parser.add_argument("--top", type=int, default=25, help="functions listed (default 25)")
     parser.add_argument("--record", type=Path, help="also write requests and replies here")
+    parser.add_argument(
+        "--segmentation", default="gt", choices=("gt", "classical"), help="default gt"
+    )
+    parser.add_argument(
+        "--perturb-mm", type=float, default=0.0, help="per-trial shift half-range (default 0)"
+    )
+    parser.add_argument(
+        "--perturb-deg", type=float, default=0.0, help="per-trial yaw half-range (default 0)"
+    )
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
-    services = _services(args.scene, args.policy)
+    services = _services(args)
     if args.record:
         args.record.mkdir(parents=True, exist_ok=True)
         cell: LocalCell = RecordingCell(args.record, "local", services)

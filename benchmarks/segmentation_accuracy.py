@@ -10,7 +10,9 @@ IoU; a pair with IoU >= `MATCH_IOU` is a match. Printed per mode: mean IoU of th
 mean IoU over all seen objects (0 for a missed one), over-segmentations (an object of
 which two or more segments each hold >= `PIECE` of its pixels), under-segmentations (a
 segment holding >= `PIECE` of each of two or more objects), objects and segments left
-unmatched, and the time per frame (median, p90). A bench-side check only: no policy sees
+unmatched, stray pixels (pixels of a matched segment that show another object: a grasp
+or a lift planned on such a segment meets that object's surface) and the time per frame
+(median, p90). A bench-side check only: no policy sees
 the truth.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.segmentation_accuracy [--limit N]``.
@@ -65,11 +67,14 @@ class Tally:
     spurious: int = 0
     objects: int = 0
     segments: int = 0
+    stray_px: int = 0
+    matched_px: int = 0
     times_s: list[float] = field(default_factory=list)
 
     def add(self, pred: np.ndarray, truth: np.ndarray) -> str:
         """Score one frame; return its line of counts."""
         inter, obj_px, seg_px = overlaps(pred, truth)
+        on_objects = inter.sum(axis=0)  # each segment's pixels on any object, seen or not
         seen = obj_px >= SEEN_MIN_PIXELS
         inter, obj_px = inter[seen], obj_px[seen]
         iou = inter / (obj_px[:, None] + seg_px[None, :] - inter)
@@ -81,6 +86,9 @@ class Tally:
         pieces = inter >= PIECE * obj_px[:, None]
         over = int((pieces.sum(axis=1) >= 2).sum())
         under = int((pieces.sum(axis=0) >= 2).sum())
+        for r, c in good:
+            self.matched_px += int(seg_px[c])
+            self.stray_px += int(on_objects[c] - inter[r, c])
         self.matched_iou += [float(iou[r, c]) for r, c in good]
         self.all_iou += best.tolist()
         self.over, self.under = self.over + over, self.under + under
@@ -96,7 +104,9 @@ class Tally:
             f"mean IoU matched {np.mean(self.matched_iou):.3f} ({len(self.matched_iou)}), "
             f"all objects {np.mean(self.all_iou):.3f}; over-seg {self.over}, "
             f"under-seg {self.under}; unmatched objects {self.missed}, "
-            f"segments {self.spurious}; time/frame median {np.median(t):.0f} ms, "
+            f"segments {self.spurious}; stray pixels {self.stray_px} "
+            f"({100 * self.stray_px / max(self.matched_px, 1):.2f}% of matched segments'); "
+            f"time/frame median {np.median(t):.0f} ms, "
             f"p90 {np.percentile(t, 90):.0f} ms"
         )
 

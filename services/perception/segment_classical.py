@@ -6,8 +6,8 @@ split into instances where neighbouring pixels are not one surface: a depth jump
 crease (two surfaces meeting in a valley, as an object standing on or against another), or
 a change of hue or saturation (which shading leaves alone, unlike lightness: a box's lit
 top and shaded side are one colour; grey objects differ by large lightness steps).
-Connected components of the remaining pixels are the instances; cut pixels join the
-nearest instance, specks are dropped.
+Connected components of the remaining pixels are the instances; a cut pixel joins the
+nearest instance when its depth continues that instance's surface, specks are dropped.
 
 An open mug or bowl seen from above splits at its rim into inside and outside (the rim is
 a depth jump, as an object standing behind another); `_merge_cavities` joins them again: a
@@ -179,8 +179,16 @@ def _cuts(
     return cut
 
 
-def _instances(fg: np.ndarray, cut: np.ndarray, min_px: int, grow_px: float) -> np.ndarray:
-    """Connected components of `fg & ~cut` of at least `min_px`, grown over nearby `fg`."""
+def _instances(
+    fg: np.ndarray, cut: np.ndarray, depth: np.ndarray, min_px: int, c: ClassicalConfig
+) -> np.ndarray:
+    """Connected components of `fg & ~cut` of at least `min_px`, grown over nearby `fg`.
+
+    A pixel joins the instance of its nearest seed pixel within `grow_px` only if its depth
+    is within one depth jump of that seed's: a sliver of an object seen behind another
+    (all cut) is dropped, not given to the object in front, whose lift would then carry a
+    piece of the surface behind it.
+    """
     count, parts, stats, _ = cv2.connectedComponentsWithStats(
         (fg & ~cut).astype(np.uint8), connectivity=8
     )
@@ -192,7 +200,9 @@ def _instances(fg: np.ndarray, cut: np.ndarray, min_px: int, grow_px: float) -> 
     if len(big) == 0:
         return labels
     dist, (iv, iu) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
-    grown = np.where(fg & (dist <= grow_px), labels[iv, iu], 0)
+    near = depth[iv, iu]
+    same_surface = np.abs(depth - near) <= c.jump_m + c.jump_ratio * near
+    grown = np.where(fg & (dist <= c.grow_px) & same_surface, labels[iv, iu], 0)
     sizes = np.bincount(grown.ravel(), minlength=len(big) + 1)
     keep = sizes >= min_px
     keep[0] = False
@@ -349,7 +359,7 @@ def segment(
     colour = _colour_features(rgb[crop])
     cut = _cuts(depth[crop], pts_cam, organized_normals(pts_cam), colour, c)
     min_px = max(1, round(c.min_pixels * h * w / (640 * 480)))
-    parts = _instances(fg[crop], cut, min_px, c.grow_px)
+    parts = _instances(fg[crop], cut, depth[crop], min_px, c)
     xy = (pts_cam @ R[:2].T + t[:2]).astype(np.float32)
     labels[crop] = _merge_cavities(parts, depth[crop], height[crop], xy, colour, c)
     return labels

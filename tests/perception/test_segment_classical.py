@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from protocol.errors import InvalidRequest
-from services.perception.segment_classical import segment
+from services.perception.segment_classical import ClassicalConfig, _instances, segment
 from services.perception.segment_tracker import Tracker
 from services.robot.model import load_robot
 from services.sim.camera import Frame
@@ -122,6 +122,21 @@ def test_tracker_gives_new_objects_new_ids():
     assert second[10, 10] == first[10, 10]
     assert second[45, 10] not in np.unique(first)
     assert second[45, 10] > int(first.max())
+
+
+def test_a_sliver_behind_a_depth_jump_is_dropped_not_given_to_the_object_in_front():
+    """A far object seen as a strip narrower than the cut band has no seed of its own:
+    its pixels stay unlabelled, while the near side's cut pixels join the near object."""
+    depth = np.full((40, 34), 1.0, np.float32)
+    depth[:, 30:] = 1.2  # 20 cm behind: far beyond one depth jump
+    fg = np.ones(depth.shape, bool)
+    cut = np.zeros(depth.shape, bool)
+    cut[:, 28:] = True  # the jump and colour bands cover the whole strip
+    labels = _instances(fg, cut, depth, 60, ClassicalConfig())
+    assert set(np.unique(labels[:, :30])) == {1}
+    assert not labels[:, 30:].any()
+    depth[:, 30:] = 1.005  # the same surface a few mm on: the cut pixels join it
+    assert set(np.unique(_instances(fg, cut, depth, 60, ClassicalConfig())[:, :32])) == {1}
 
 
 def test_specks_and_bad_inputs():
