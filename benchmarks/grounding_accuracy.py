@@ -11,7 +11,8 @@ with the same description; "not visible" answers are counted apart. The scene's 
 target, hidden at the start in most scenes, is also grounded: the right answer there is
 "not visible" when it is not seen. A bench-side check only: no policy sees the truth.
 
-Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.grounding_accuracy [--limit N]``.
+Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.grounding_accuracy [--limit N]``
+(``--scenes data/unfiltered``: the split the thresholds are chosen on).
 """
 
 from __future__ import annotations
@@ -56,8 +57,9 @@ def majority(labels: np.ndarray, truth: np.ndarray, segment_id: int) -> int:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+    parser.add_argument("--scenes", type=Path, default=SCENES, help="folder of clutter_*.json")
     args = parser.parse_args()
-    paths = sorted(SCENES.glob("clutter_*.json"))[: args.limit]
+    paths = sorted(args.scenes.glob("clutter_*.json"))[: args.limit]
     print(f"load average {os.getloadavg()[0]:.2f}; {len(paths)} scenes")
     tallies = {"ground truth": Counter(), "classical": Counter()}
     times: list[float] = []

@@ -12,8 +12,9 @@ is "not visible". The confidence is how far the best score stands above the seco
 
 The colour references are the common names' usual RGB values, not the simulator's palette
 (a real camera sees other shades); hues are compared by angle, so a darker or lighter shade
-of the same hue still matches, and the achromatic words (white, grey, black) by lightness
-among low-chroma pixels.
+of the same hue still matches, and the achromatic words (white, grey, black) by the
+lightness of the segment's best-lit pixels (its shaded sides are darker, a white box's as
+dark as a grey one's top) and a low chroma.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+ACHROMATIC_CHROMA = 10.0  # colour words whose reference has less chroma name no hue
 
 # Colour words -> sRGB reference (0-255). Names the datasets' descriptions use, and a few more.
 COLOURS: dict[str, tuple[int, int, int]] = {
@@ -59,6 +62,10 @@ class GroundingConfig:
         max_kind_mismatch: a segment whose boxiness differs more from the kind word's is
             not the target (a box is not "the cylinder").
         min_pixels: segments with fewer pixels are not scored.
+        lit_percentile: an achromatic word (white, grey, black) is judged by this
+            percentile of the segment's lightness, its best-lit pixels: shading only
+            darkens, and a white box's shaded side is as dark as a grey one's lit top
+            [percent]. Chosen on data/unfiltered (other seeds), not on data/scenes.
     """
 
     max_colour_distance: float = 28.0
@@ -66,6 +73,7 @@ class GroundingConfig:
     kind_weight: float = 30.0
     max_kind_mismatch: float = 0.6
     min_pixels: int = 30
+    lit_percentile: float = 90.0
 
 
 @dataclass(frozen=True)
@@ -112,6 +120,11 @@ def _lab(rgb: np.ndarray) -> np.ndarray:
     return np.column_stack([lab[:, 0] * 100.0 / 255.0, lab[:, 1] - 128.0, lab[:, 2] - 128.0])
 
 
+def _chroma(lab: np.ndarray) -> float:
+    """The chroma of one CIELAB colour, (3,)."""
+    return math.hypot(float(lab[1]), float(lab[2]))
+
+
 def colour_distance(measured_lab: np.ndarray, word: str) -> float:
     """How far a measured CIELAB colour lies from colour `word` (0 = the same).
 
@@ -119,8 +132,8 @@ def colour_distance(measured_lab: np.ndarray, word: str) -> float:
     achromatic ones (white, grey, black) compare lightness and penalise chroma.
     """
     ref = _lab(np.array([COLOURS[word]], np.uint8))[0]
-    ref_chroma, chroma = math.hypot(ref[1], ref[2]), math.hypot(measured_lab[1], measured_lab[2])
-    if ref_chroma < 10.0:  # white, grey, black
+    ref_chroma, chroma = _chroma(ref), _chroma(measured_lab)
+    if ref_chroma < ACHROMATIC_CHROMA:  # white, grey, black
         return math.hypot(measured_lab[0] - ref[0], 2.0 * chroma)
     dh = abs(math.atan2(measured_lab[2], measured_lab[1]) - math.atan2(ref[2], ref[1]))
     dh = min(dh, 2.0 * math.pi - dh)
@@ -159,8 +172,13 @@ def ground(
         return Grounding(0, 0.0, f"no colour word in {description!r}")
     flat, rgb_flat = labels.reshape(-1), rgb.reshape(-1, 3)
     distances = {}
+    achromatic = _chroma(_lab(np.array([COLOURS[colour]], np.uint8))[0]) < ACHROMATIC_CHROMA
     for i in ids:
-        distance = colour_distance(np.median(_lab(rgb_flat[flat == i]), axis=0), colour)
+        lab = _lab(rgb_flat[flat == i])
+        measured = np.median(lab, axis=0)
+        if achromatic:
+            measured[0] = np.percentile(lab[:, 0], c.lit_percentile)
+        distance = colour_distance(measured, colour)
         if distance <= c.max_colour_distance:
             distances[i] = distance
     if not distances:

@@ -5,18 +5,22 @@ height or a RANSAC fit (`table_plane`); whatever stands above the table's footpr
 split into instances where neighbouring pixels are not one surface: a depth jump, a concave
 crease (two surfaces meeting in a valley, as an object standing on or against another), or
 a change of hue or saturation (which shading leaves alone, unlike lightness: a box's lit
-top and shaded side are one colour; grey objects differ by large lightness steps).
+top and shaded side are one colour), or, between grey, white or black pixels, a lightness
+step where both surfaces face the same way (a white box's shaded side is as dark as a grey
+box's lit top, so lightness tells objects apart only where the shading is the same).
 Connected components of the remaining pixels are the instances; a cut pixel joins the
 nearest instance when its depth continues that instance's surface, specks are dropped.
 
 An open mug or bowl seen from above splits at its rim into inside and outside (the rim is
-a depth jump, as an object standing behind another); `_merge_cavities` joins them again: a
-segment is the inside of its main neighbour when it lies behind it at their border, has
-its colour, reaches the same top height (the far rim) and lies, seen from above, within
-the circle of the neighbour's rim (an object standing behind another lies beyond it).
+a depth jump, as an object standing behind another); `_cavity_pairs` finds the pairs to
+join again: a segment is the inside of its main neighbour when it lies behind it at their
+border, has its hue and saturation (not its lightness: the inside is in shade), reaches
+the same top height (the far rim) and lies, seen from above, within the circle of the
+neighbour's rim (an object standing behind another lies beyond it).
 
-Known limit: two touching objects of one colour whose faces meet flush (no jump, no
-crease) are one segment.
+Known limits: two touching objects of one colour whose faces meet flush (no jump, no
+crease) are one segment; so can be a white and a grey one side by side, where the pixels
+along their border blend the two lightnesses into steps below `lightness_delta`.
 
 Libraries: OpenCV for the image work it does in C (CIELAB conversion, connected components
 with statistics, the table's convex hull and filled polygon); scipy's
@@ -57,7 +61,8 @@ class ClassicalConfig:
         min_saturation: below this chroma / lightness a pixel has no reliable hue [-].
         saturation_ratio: neighbours whose saturations differ by more than this share of
             the larger differ (a pale object beside a vivid one) [-].
-        lightness_delta: grey neighbours this far apart in CIELAB lightness differ [-].
+        lightness_delta: grey neighbours facing the same way (normals less than
+            `crease_deg` apart) this far apart in CIELAB lightness differ [-].
         grow_px: cut pixels at most this far from an instance join it [px].
         min_pixels: instances with fewer pixels (in a 640x480 image; scaled with the
             image area) are specks and dropped.
@@ -87,7 +92,7 @@ class ClassicalConfig:
     hue_deg: float = 20.0
     min_saturation: float = 0.25
     saturation_ratio: float = 0.5
-    lightness_delta: float = 45.0
+    lightness_delta: float = 20.0
     grow_px: float = 4.0
     min_pixels: int = 60
     cavity_ring_px: int = 3
@@ -144,15 +149,20 @@ def _colour_features(rgb: np.ndarray) -> np.ndarray:
     return np.concatenate([hue, (chroma / np.maximum(L, 5.0))[..., None], L[..., None]], -1)
 
 
-def _colour_edges(f1: np.ndarray, f2: np.ndarray, c: ClassicalConfig) -> np.ndarray:
+def _colour_edges(
+    f1: np.ndarray, f2: np.ndarray, c: ClassicalConfig, facing: np.ndarray | bool = True
+) -> np.ndarray:
     """Pairs of pixels of different colour: hue apart where both are colourful, one much
-    less saturated than the other, or both grey and far apart in lightness."""
+    less saturated than the other, or both grey and far apart in lightness where `facing`
+    (their surfaces face the same way, so that shading cannot make the difference)."""
     s1, s2 = f1[..., 2], f2[..., 2]
     colourful = np.minimum(s1, s2) > c.min_saturation
     hue_apart = np.einsum("ijk,ijk->ij", f1[..., :2], f2[..., :2]) < np.cos(np.deg2rad(c.hue_deg))
     paler = np.abs(s1 - s2) > c.saturation_ratio * np.maximum(s1, s2)
-    grey = (np.maximum(s1, s2) <= c.min_saturation) & (
-        np.abs(f1[..., 3] - f2[..., 3]) > c.lightness_delta
+    grey = (
+        (np.maximum(s1, s2) <= c.min_saturation)
+        & (np.abs(f1[..., 3] - f2[..., 3]) > c.lightness_delta)
+        & facing
     )
     return (colourful & hue_apart) | (paler & (np.maximum(s1, s2) > c.min_saturation)) | grey
 
@@ -175,7 +185,7 @@ def _cuts(
         # Surfaces meeting in a valley have converging normals: (n1 - n2) . (p1 - p2) < 0.
         bend = np.einsum("ijk,ijk->ij", n1 - n2, points_cam[lo] - points_cam[hi])
         _mark(cut, bent & (bend < 0), axis, s)
-        _mark(cut, _colour_edges(colour[lo], colour[hi], config), axis, s)
+        _mark(cut, _colour_edges(colour[lo], colour[hi], config, ~bent), axis, s)
     return cut
 
 
@@ -228,28 +238,28 @@ def _within_rim(points_xy: np.ndarray, rim_xy: np.ndarray, c: ClassicalConfig) -
     return bool(np.mean(d <= radius + c.cavity_margin_m) >= c.cavity_inside)
 
 
-def _merge_cavities(
+def _cavity_pairs(
     labels: np.ndarray, depth: np.ndarray, height: np.ndarray, xy: np.ndarray,
     colour: np.ndarray, c: ClassicalConfig,
-) -> np.ndarray:  # fmt: skip
-    """`labels` with every segment that is the inside of its main neighbour (an open mug's or
-    bowl's, see the module's docstring) joined to it, renumbered 1..N by first pixel.
+) -> list[tuple[int, int]]:  # fmt: skip
+    """(inside, container) pairs: segments that are the inside of their main neighbour (an
+    open mug's or bowl's, see the module's docstring).
 
     Args:
-        labels: HxW instances (0 = none).
+        labels: HxW instances 1..N (0 = none).
         depth: HxW depth [m]. height: HxW height above the table [m]. xy: HxWx2 world
             x, y [m]. colour: HxWx4 `_colour_features`.
         c: thresholds.
     """
     n = int(labels.max())
+    pairs: list[tuple[int, int]] = []
     if n < 2:
-        return labels
+        return pairs
     r = c.cavity_ring_px
     kernel = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
     boxes = ndimage.find_objects(labels)
     masks = [labels == i for i in range(n + 1)]
     tops = [float(np.percentile(height[mk], 98)) if mk.any() else 0.0 for mk in masks]
-    parent = np.arange(n + 1)
     for a in range(1, n + 1):
         box = boxes[a - 1]
         if box is None:
@@ -272,16 +282,30 @@ def _merge_cavities(
         fa, fb = np.median(colour[masks[a]], axis=0), np.median(colour[masks[b]], axis=0)
         for f in (fa, fb):
             f[:2] /= max(float(np.hypot(f[0], f[1])), 1e-6)
-        if _colour_edges(fa[None, None], fb[None, None], c)[0, 0]:
+        if _colour_edges(fa[None, None], fb[None, None], c, facing=False)[0, 0]:
             continue
         rim_xy = xy[masks[b] & (height > tops[b] - c.cavity_rim_band_m)]
         if _within_rim(xy[masks[a]], rim_xy, c):
-            parent[a] = b
-    for a in range(1, n + 1):  # follow chains (an inside's inside) to their root
-        root = a
-        while parent[root] != root:
-            root = parent[root]
-        parent[a] = root
+            pairs.append((a, b))
+    return pairs
+
+
+def _merged(labels: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """`labels` with each pair's two segments joined (transitively), renumbered 1..N by
+    first pixel in row-major order."""
+    n = int(labels.max())
+    parent = np.arange(n + 1)
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = int(parent[i])
+        return i
+
+    for a, b in pairs:
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    parent = np.array([root(i) for i in range(n + 1)])
     merged = parent[labels]
     _, first = np.unique(merged.ravel(), return_index=True)
     order = np.unique(merged.ravel())[np.argsort(first)]
@@ -357,9 +381,11 @@ def segment(
     fg[v, u] = True
     pts_cam = rays[crop] * depth[crop][..., None]
     colour = _colour_features(rgb[crop])
-    cut = _cuts(depth[crop], pts_cam, organized_normals(pts_cam), colour, c)
+    normals = organized_normals(pts_cam)
+    cut = _cuts(depth[crop], pts_cam, normals, colour, c)
     min_px = max(1, round(c.min_pixels * h * w / (640 * 480)))
     parts = _instances(fg[crop], cut, depth[crop], min_px, c)
     xy = (pts_cam @ R[:2].T + t[:2]).astype(np.float32)
-    labels[crop] = _merge_cavities(parts, depth[crop], height[crop], xy, colour, c)
+    pairs = _cavity_pairs(parts, depth[crop], height[crop], xy, colour, c)
+    labels[crop] = _merged(parts, pairs)
     return labels

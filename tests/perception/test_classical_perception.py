@@ -22,7 +22,15 @@ from services.perception.segmentation import Segmenter
 from services.perception.service import PerceptionService
 from services.sim.scene import save_scene
 from services.sim.service import SimConfig, SimService
-from tests.perception.test_segment_classical import BEHIND, TOP, _scene
+from tests.perception.test_segment_classical import (
+    ALONE,
+    BEHIND,
+    BESIDE_BLACK,
+    BLACK_BOX,
+    TOP,
+    _scene,
+    greys_scene,
+)
 
 LEFT_RED_BOX, RIGHT_BLUE_BOX, GREEN_BOX, RED_CYLINDER, BIG_YELLOW, SMALL_YELLOW = 1, 2, 3, 4, 5, 6
 
@@ -75,6 +83,25 @@ def test_grounding_names_the_described_object_among_distractors(
     found = ground(description, obs.rgb, obs.segmentation, extents, boxy)
     assert found.object_id == expected, found
     assert (found.confidence > 0) == (expected != 0)
+
+
+def test_white_and_black_are_named_by_their_lit_faces(tmp_path):
+    """A white box's shaded sides are as dark as grey: the words white, black and grey are
+    judged by the best-lit pixels, so each box is named right and nothing is grey."""
+    path = tmp_path / "greys.json"
+    save_scene(greys_scene(), path)
+    sim = SimService(SimConfig(scene=str(path)))
+    obs = sim.observe(m.ObserveRequest())
+    sim.close()
+    extents, boxy = _features(obs)
+    for description, expected in [
+        ("the large white box", ALONE),
+        ("the small white box", BESIDE_BLACK),
+        ("the black box", BLACK_BOX),
+        ("the grey box", 0),
+    ]:
+        found = ground(description, obs.rgb, obs.segmentation, extents, boxy)
+        assert found.object_id == expected, (description, found)
 
 
 def test_description_words_are_read_as_the_dataset_writes_them():

@@ -178,3 +178,36 @@ def test_an_open_mug_and_bowl_are_one_segment_each_and_a_box_behind_stays_apart(
     for oid in (MUG, BOWL, MUG_BEHIND):
         _, iou = matches[oid]
         assert iou >= MIN_IOU, (oid, iou)
+
+
+WHITE, BLACK = (0.92, 0.92, 0.90, 1), (0.1, 0.1, 0.12, 1)  # the generator's palette
+ALONE, BESIDE_BLACK, BLACK_BOX = 1, 2, 3
+
+
+def greys_scene() -> Scene:
+    """A large white box alone; a smaller white box flush beside a black one."""
+    items: list[tuple[int, Shape, tuple[float, float, float], tuple]] = [
+        (ALONE, BoxShape((0.06, 0.08, 0.12)), (0.58, -0.28, 0.0), WHITE),
+        (BESIDE_BLACK, BoxShape((0.06, 0.07, 0.10)), (0.58, -0.035, 0.0), WHITE),
+        (BLACK_BOX, BoxShape((0.06, 0.07, 0.10)), (0.58, 0.035, 0.0), BLACK),
+    ]
+    objects = tuple(
+        ObjectSpec(oid, f"object_{oid}", shape, Pose(xyz), 0.2, 0.8, rgba)
+        for oid, shape, xyz, rgba in items
+    )
+    return Scene("greys", 0, "", TableSpec(), BinSpec(), TargetSpec(ALONE, "the box"), objects)
+
+
+def test_a_white_boxs_lit_and_shaded_faces_are_one_segment_and_a_black_box_beside_stays_apart():
+    """A white box's lit top and shaded front differ in lightness more than white and grey
+    boxes do, but they face different ways: one segment. A white box flush beside a black
+    one (their faces side by side, shaded alike) stays two."""
+    scene = greys_scene()
+    sim = Simulator(scene, load_robot())
+    sim.reset(OBSERVE_Q)
+    frame = sim.render()
+    sim.close()
+    labels = _labels(frame, scene.table.center_m[2])
+    assert len(np.unique(labels[labels > 0])) == 3, np.unique(labels)
+    for oid, (_, iou) in _matches(labels, frame.segmentation).items():
+        assert iou >= MIN_IOU, (oid, iou)
