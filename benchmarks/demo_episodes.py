@@ -2,7 +2,9 @@
 
 Prints, per seed: success, picks, non-target drops, wall time; then the mean time per
 step and per service, and each service's resident memory after the first and after the
-last episode (the leak check: with `--seeds 100` the two should be within 10 %).
+last episode (the leak check: with `--seeds 100` the two should be within 10 %), with the
+services' memory every `--memory-every` episodes (growth that levels off is a
+cache filling; growth that goes on is a leak).
 Run: ``.venv/bin/python -m benchmarks.demo_episodes --seeds 5``.
 """
 
@@ -59,6 +61,9 @@ def main() -> None:
     parser.add_argument("--scene", default="demo", help="scene name (default demo)")
     parser.add_argument("--policy", default="random", help="selection policy")
     parser.add_argument("--max-picks", type=int, default=10, help="pick budget")
+    parser.add_argument(
+        "--memory-every", type=int, default=10, help="print memory every N episodes (10)"
+    )
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     ns = "bench"
@@ -90,6 +95,10 @@ def main() -> None:
                     + ("" if r.success else f" - {r.detail}"),
                     flush=True,
                 )
+                if args.memory_every > 0 and (seed + 1) % args.memory_every == 0:
+                    print(f"  memory after episode {seed + 1} [MB]: "
+                          + ", ".join(f"{k} {v:.0f}" for k, v in sorted(memory.items())),
+                          flush=True)  # fmt: skip
     steps = [s for r in results for s in r.steps]
     per_service: dict[str, list[float]] = defaultdict(list)
     for s in steps:

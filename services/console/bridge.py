@@ -26,7 +26,9 @@ from services.launch.status import service_status
 from services.planner.labels_png import decode_labels
 from services.planner.policies.human import refusal
 
-MAX_IMAGES = 200  # step pictures kept in memory (the oldest go first)
+# Step pictures kept in memory, the oldest going first: about 50 steps (8 episodes) of
+# ~160 kB pictures; a step whose picture was dropped answers "not found".
+MAX_IMAGE_BYTES = 8 * 2**20
 MAX_STEPS = 500  # step rows kept for the history table
 CALL_TIMEOUT_S = 5.0  # set_policy, pending and answer replies [s]
 EPISODE_TIMEOUT_S = 3600.0  # an episode started from the page, HUMAN steps included [s]
@@ -57,6 +59,7 @@ class Bridge:
         self._listeners: list[Listener] = []
         self._steps: list[dict[str, Any]] = []
         self._images: OrderedDict[tuple[str, int], bytes] = OrderedDict()
+        self._image_bytes = 0  # the pictures' total size
         self._prompt: m.HumanPrompt | None = None
         self._labels: np.ndarray | None = None
         self._result: dict[str, Any] | None = None
@@ -94,9 +97,10 @@ class Bridge:
         closed = False
         with self._lock:
             if event.snapshot_png:
+                self._image_bytes += len(event.snapshot_png) - len(self._images.pop(key, b""))
                 self._images[key] = event.snapshot_png
-                while len(self._images) > MAX_IMAGES:
-                    self._images.popitem(last=False)
+                while self._image_bytes > MAX_IMAGE_BYTES and len(self._images) > 1:
+                    self._image_bytes -= len(self._images.popitem(last=False)[1])
             self._steps.append(row)
             del self._steps[:-MAX_STEPS]
             p = self._prompt

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -14,6 +15,7 @@ from aiohttp.test_utils import TestClient, TestServer
 from protocol import keys as K
 from protocol import messages as m
 from protocol.errors import NotFound, RequestTimeout
+from services.console import bridge as bridge_module
 from services.console.bridge import Bridge
 from services.console.service import SCENE_DIR, ConsoleConfig, ConsoleService, is_loopback
 from services.console.web import make_app
@@ -231,3 +233,23 @@ def test_step_event_is_kept_and_served_as_a_picture():
     assert [s["record"]["object_id"] for s in state["steps"]] == [3]
     assert seen[-1]["type"] == "step" and seen[-1]["image"] == "/img/e1/0.png"
     assert "demo" in state["scenes"]
+
+
+def test_step_pictures_are_kept_up_to_a_byte_budget_oldest_first(monkeypatch):
+    """Past the budget the oldest pictures go, the newest stays, and the byte count holds."""
+    monkeypatch.setattr(bridge_module, "MAX_IMAGE_BYTES", 250)
+    bridge, bus = _bridge()
+    record = m.StepRecord(
+        step=0, policy="random", object_id=3, object_name="box", grasp_score=0.5,
+        outcome="picked", detail="", picks=1, drops=0, target_visible=False,
+        service_s={"grasp": 0.5}, step_s=2.0, disturbed_ids=[],
+    )  # fmt: skip
+    for step in range(5):
+        event = m.StepEvent(
+            episode_id="e1",
+            record=dataclasses.replace(record, step=step),
+            snapshot_png=bytes([step]) * 100,
+        )
+        bus.subscribers[K.Keys(NS).events()](event)
+    assert [bridge.image("e1", s) is not None for s in range(5)] == [False] * 3 + [True] * 2
+    assert bridge.image("e1", 4) == bytes([4]) * 100
