@@ -7,7 +7,8 @@ resumed run which (scene, policy, trial) episodes to skip. Lines of the older
 hash, which take their defaults, and the record keeps its /1 schema so that statistics can
 tell "no disturbance" from "not measured". A step's VLM accounting (`vlm_calls` ...,
 `fallback`) is optional in either schema: steps of policies without a VLM, and lines
-written before VLM policies existed, take zeros (they made no VLM call).
+written before VLM policies existed, take zeros (they made no VLM call). So are a step's
+`object_name` and `believed_target_id` (lines written before them take "" and 0).
 """
 
 from __future__ import annotations
@@ -54,6 +55,11 @@ class StepTimes:
         vlm_latency_s: their gateway wall time summed [s].
         vlm_cost_usd: their estimated cost [USD].
         fallback: the fallback policy that chose after the VLM failed ("" if none).
+        object_name: the simulator's name of the object the step moved ("" if none): with
+            perception's own ids (`--segmentation classical`) it tells which object a
+            segment id was.
+        believed_target_id: the segment perception named the target in this step (0: not
+            visible); the target's own id with the simulator's segmentation.
     """
 
     step: int
@@ -69,6 +75,8 @@ class StepTimes:
     vlm_latency_s: float = 0.0
     vlm_cost_usd: float = 0.0
     fallback: str = ""
+    object_name: str = ""
+    believed_target_id: int = 0
 
     @classmethod
     def of(cls, record: m.StepRecord) -> StepTimes:
@@ -87,6 +95,8 @@ class StepTimes:
             vlm_latency_s=record.vlm.latency_s,
             vlm_cost_usd=record.vlm.cost_usd,
             fallback=record.fallback,
+            object_name=record.object_name,
+            believed_target_id=record.believed_target_id,
         )
 
     @property
@@ -294,6 +304,8 @@ def _step(raw: Any, where: str, disturbed_default: Any) -> StepTimes:
         vlm_latency_s=_read(raw, "vlm_latency_s", _seconds, 0.0, where=where),
         vlm_cost_usd=_read(raw, "vlm_cost_usd", _seconds, 0.0, where=where),
         fallback=_read(raw, "fallback", str, "", where=where),
+        object_name=_read(raw, "object_name", str, "", where=where),
+        believed_target_id=_read(raw, "believed_target_id", _count, 0, where=where),
     )
 
 

@@ -24,7 +24,8 @@ V1_LINES = Path(__file__).parent / "data" / "episodes_v1.jsonl"  # two lines of 
 
 def record(scene: str = "s1", policy: str = "random", trial: int = 0) -> EpisodeRecord:
     step = StepTimes(0, policy, 3, "picked", {"sim": 1.0, "grasp": 0.5, "motion": 0.25}, 2.0)
-    moved = StepTimes(1, policy, 5, "picked_target", {"sim": 1.0, "grasp": 0.5}, 2.0, (2, 4))
+    moved = StepTimes(1, policy, 5, "picked_target", {"sim": 1.0, "grasp": 0.5}, 2.0, (2, 4),
+                      object_name="red_mug_5", believed_target_id=5)  # fmt: skip
     return EpisodeRecord(
         scene=scene, policy=policy, trial=trial, seed=7, success=True, reason="target_picked",
         detail="", picks=2, drops=0, oracle_picks=2, episode_s=4.0, steps=(step, moved),
@@ -48,6 +49,8 @@ def test_records_round_trip_and_compute_time(tmp_path: Path):
     append_record(path, b)
     assert load_records(path) == [a, b]
     assert load_records(path)[0].steps[1].disturbed_ids == (2, 4)
+    assert load_records(path)[0].steps[1].object_name == "red_mug_5"
+    assert load_records(path)[0].steps[1].believed_target_id == 5
     assert json.loads(a.to_json())["schema"] == SCHEMA == "torc.bench.episode/2"
     assert a.compute_s == pytest.approx(1.25)  # 0.5 + 0.25 + 0.5, sim excluded
     assert finished_keys([a, b]) == {("s1", "random", 0), ("s1", "oracle", 1)}
