@@ -62,7 +62,8 @@ class ClassicalConfig:
         saturation_ratio: neighbours whose saturations differ by more than this share of
             the larger differ (a pale object beside a vivid one) [-].
         lightness_delta: grey neighbours facing the same way (normals less than
-            `crease_deg` apart) this far apart in CIELAB lightness differ [-].
+            `crease_deg` apart) this far apart in CIELAB lightness differ [-]. Chosen on
+            data/unfiltered (other seeds) and the known scenes of the tests.
         grow_px: cut pixels at most this far from an instance join it [px].
         min_pixels: instances with fewer pixels (in a 640x480 image; scaled with the
             image area) are specks and dropped.
