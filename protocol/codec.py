@@ -169,6 +169,10 @@ def decode(data: bytes, expected: type[T]) -> T:
         raise DecodeError(bad.message, field=bad.field() or expected.__name__) from None
 
 
-def array(dtype: str | None = None, shape: tuple | None = None) -> Any:
-    """Field spec for an array with an optional required dtype and shape (None = any size)."""
-    return dataclasses.field(metadata={"dtype": dtype, "shape": shape})
+def array(dtype: str | None = None, shape: tuple | None = None, optional: bool = False) -> Any:
+    """Field spec for an array with an optional required dtype and shape (None = any size);
+    `optional`: the field (typed ``np.ndarray | None``) defaults to None, absent on the wire."""
+    meta = {"dtype": dtype, "shape": shape}
+    if optional:
+        return dataclasses.field(default=None, metadata=meta)
+    return dataclasses.field(metadata=meta)

@@ -97,7 +97,7 @@ class ObjectSegment:
     centroid_world: tuple[float, float, float]
 
 
-@message("torc.PerceiveRequest", version=3)
+@message("torc.PerceiveRequest", version=4)
 class PerceiveRequest:
     """Segment and back-project one observation and fuse it into the episode's volume.
 
@@ -111,6 +111,8 @@ class PerceiveRequest:
             simulator's ids to find it by ("" = none given).
         table_z_m: the table top's height in the world [m], when known (None: perception
             finds the table itself).
+        bin: the deposit bin, when known: a segmentation of its own (not the simulator's)
+            looks into it for what was put there (`SceneState.bin_contents_world`).
     """
 
     observation: Observation
@@ -118,9 +120,10 @@ class PerceiveRequest:
     episode_id: str = ""
     target_description: str = ""
     table_z_m: float | None = None
+    bin: BinSpec | None = None
 
 
-@message("torc.SceneState", version=3)
+@message("torc.SceneState", version=4)
 class SceneState:
     """Perception's output: every visible object as a point cloud, plus the label image.
 
@@ -138,6 +141,10 @@ class SceneState:
             segmentation); False: perception's own ids, stable over the episode.
         target_confidence: how sure perception is that `target_id` is the target (1 with
             the simulator's ids; 0 when the target is not visible).
+        bin_contents_world: Nx3 points seen inside the bin [m], float32, one per 1 cm
+            voxel: what earlier steps put there, for the deposit to avoid. None with the
+            simulator's segmentation (its objects in the bin are segments like the rest)
+            or when the request named no bin.
     """
 
     stamp_s: float
@@ -150,6 +157,7 @@ class SceneState:
     boundaries: list[Boundary] = field(default_factory=list)
     world_ids: bool = True
     target_confidence: float = 1.0
+    bin_contents_world: np.ndarray | None = array("<f4", (None, 3), optional=True)
 
     def object(self, object_id: int) -> ObjectSegment | None:
         """The segment with `object_id`, or None when it is not visible."""

@@ -14,9 +14,16 @@ from services.motion.pick import PickConfig, PickPlanner, Segment
 from services.motion.scene import Grasp
 from services.robot import load_robot
 
+BIN_CONTENTS = -1  # the obstacle cloud of what perception saw in the bin (no object's id)
+
 
 def _points(scene: m.SceneState) -> dict[int, np.ndarray]:
-    return {o.object_id: o.points_world.astype(float) for o in scene.objects}
+    """Every object's points, and what perception saw in the bin (an obstacle, and what
+    the deposit places beside, like the objects' points over the bin)."""
+    points = {o.object_id: o.points_world.astype(float) for o in scene.objects}
+    if scene.bin_contents_world is not None and len(scene.bin_contents_world):
+        points[BIN_CONTENTS] = scene.bin_contents_world.astype(float)
+    return points
 
 
 def _bin(b: m.BinSpec) -> tuple:

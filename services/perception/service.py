@@ -12,6 +12,7 @@ from protocol import messages as m
 from protocol.errors import InvalidRequest
 from services.common.service import Endpoint, Service
 from services.common.visibility import seen_min_pixels
+from services.perception.bin_contents import bin_contents
 from services.perception.boundaries import BoundaryConfig, mask_boundaries
 from services.perception.occlusion import OcclusionGrid, VolumeConfig
 from services.perception.pointcloud import CloudConfig, object_clouds
@@ -177,6 +178,9 @@ class PerceptionService(Service):
             ),
             world_ids=self.segmenter.world_ids,
             target_confidence=belief.confidence if visible else 0.0,
+            bin_contents_world=None
+            if request.bin is None or self.segmenter.world_ids
+            else bin_contents(obs.depth_m, obs.camera.K, obs.camera.T_world_camera, request.bin),
         )
 
     def _occlusion(self, request: m.PerceiveRequest, labels: np.ndarray) -> m.OcclusionVolume:

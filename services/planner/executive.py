@@ -233,6 +233,7 @@ class Executive:
                     episode_id=st.request.episode_id,
                     target_description=info.target_description,
                     table_z_m=info.table_z_m,
+                    bin=info.bin,
                 ),
                 m.SceneState,
                 to.perceive_s,
