@@ -27,6 +27,19 @@ def _handler(req: m.ResetRequest) -> m.EpisodeInfoRequest:
     return m.EpisodeInfoRequest()
 
 
+def _first_call(client: Bus, key: str, request: m.ResetRequest) -> None:
+    """Call `key` until it answers: a server's key reaches a new client's router a moment
+    after `serve` returns, and before that "nothing serves" it (a loaded machine's race)."""
+    deadline = time.monotonic() + 10.0
+    while True:
+        try:
+            client.call(key, request, m.EpisodeInfoRequest, 5.0)
+            return
+        except ServiceUnavailable:
+            assert time.monotonic() < deadline, "the server's keys never reached the client"
+            time.sleep(0.05)
+
+
 @pytest.fixture
 def pair(router):
     server = Bus.connect(router.endpoint, "echo")
@@ -271,7 +284,7 @@ def test_a_call_waits_for_a_lost_route_to_come_back_within_its_deadline(router):
     second: list[Bus] = []
     back: threading.Thread | None = None
     try:
-        client.call(KEY, request, m.EpisodeInfoRequest, 5.0)
+        _first_call(client, KEY, request)
         first.close()
 
         def come_back() -> None:
@@ -307,7 +320,7 @@ def test_a_route_that_stays_lost_ends_the_call_at_its_deadline_saying_so(router)
     server.serve(KEY, m.ResetRequest, _handler)
     request = m.ResetRequest(scene="a", seed=0)
     try:
-        client.call(KEY, request, m.EpisodeInfoRequest, 5.0)
+        _first_call(client, KEY, request)
         server.close()
         t0 = time.monotonic()
         with pytest.raises(ServiceUnavailable, match=r"lost the link to .* no route for the last"):
@@ -325,7 +338,7 @@ def test_a_route_wait_gives_up_on_a_lost_route_before_the_deadline(router):
     server.serve(KEY, m.ResetRequest, _handler)
     request = m.ResetRequest(scene="a", seed=0)
     try:
-        client.call(KEY, request, m.EpisodeInfoRequest, 5.0)
+        _first_call(client, KEY, request)
         server.close()
         t0 = time.monotonic()
         with pytest.raises(ServiceUnavailable, match="lost the link to"):
