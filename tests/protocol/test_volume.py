@@ -60,7 +60,8 @@ def test_wire_form_is_plain_msgpack_runs() -> None:
     data = encode(_scene(volume))
     assert len(data) < 2000
     raw = msgpack.unpackb(data, strict_map_key=False)
-    assert raw["v"] == 3 and raw["occlusion"]["state_runs"]["shape"] == [1]
+    assert raw["v"] == m.SceneState.SCHEMA_VERSION  # type: ignore[attr-defined]
+    assert raw["occlusion"]["state_runs"]["shape"] == [1]
     assert decode(data, m.SceneState).occlusion.dense_states().shape == (80, 80, 40)
 
 
