@@ -125,15 +125,25 @@ def _chroma(lab: np.ndarray) -> float:
     return math.hypot(float(lab[1]), float(lab[2]))
 
 
+def _reference(word: str) -> np.ndarray:
+    """CIELAB of colour `word`'s sRGB reference, (3,)."""
+    return _lab(np.array([COLOURS[word]], np.uint8))[0]
+
+
+def achromatic(word: str) -> bool:
+    """Whether colour `word` names no hue (white, grey, black)."""
+    return _chroma(_reference(word)) < ACHROMATIC_CHROMA
+
+
 def colour_distance(measured_lab: np.ndarray, word: str) -> float:
     """How far a measured CIELAB colour lies from colour `word` (0 = the same).
 
     Chromatic words compare hue angle (scaled by the chroma) and chroma, not lightness;
     achromatic ones (white, grey, black) compare lightness and penalise chroma.
     """
-    ref = _lab(np.array([COLOURS[word]], np.uint8))[0]
+    ref = _reference(word)
     ref_chroma, chroma = _chroma(ref), _chroma(measured_lab)
-    if ref_chroma < ACHROMATIC_CHROMA:  # white, grey, black
+    if achromatic(word):
         return math.hypot(measured_lab[0] - ref[0], 2.0 * chroma)
     dh = abs(math.atan2(measured_lab[2], measured_lab[1]) - math.atan2(ref[2], ref[1]))
     dh = min(dh, 2.0 * math.pi - dh)
@@ -172,11 +182,11 @@ def ground(
         return Grounding(0, 0.0, f"no colour word in {description!r}")
     flat, rgb_flat = labels.reshape(-1), rgb.reshape(-1, 3)
     distances = {}
-    achromatic = _chroma(_lab(np.array([COLOURS[colour]], np.uint8))[0]) < ACHROMATIC_CHROMA
+    lit = achromatic(colour)
     for i in ids:
         lab = _lab(rgb_flat[flat == i])
         measured = np.median(lab, axis=0)
-        if achromatic:
+        if lit:
             measured[0] = np.percentile(lab[:, 0], c.lit_percentile)
         distance = colour_distance(measured, colour)
         if distance <= c.max_colour_distance:
