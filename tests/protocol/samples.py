@@ -72,6 +72,7 @@ def scene_state() -> m.SceneState:
         camera_position_world=(0.0, 0.0, 1.0),
         occlusion=occlusion_volume(),
         boundaries=[boundary()],
+        bin_contents_world=np.full((2, 3), 0.1, np.float32),
     )
 
 
@@ -163,6 +164,7 @@ def all_messages() -> list[object]:
             sim_time_s=3.0,
         ),
         m.PerceiveRequest(observation=observation(), target_id=2, episode_id="e"),
+        m.PerceiveRequest(observation=observation(), target_id=2, bin=bin_spec()),
         scene_state(),
         m.GraspRequest(scene=scene_state(), table_z_m=0.0, seed=1),
         m.GraspPlan(
