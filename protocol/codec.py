@@ -171,7 +171,7 @@ def decode(data: bytes, expected: type[T]) -> T:
 
 def array(dtype: str | None = None, shape: tuple | None = None, optional: bool = False) -> Any:
     """Field spec for an array with an optional required dtype and shape (None = any size);
-    `optional`: the field (typed ``np.ndarray | None``) defaults to None, absent on the wire."""
+    `optional`: the field (typed ``np.ndarray | None``) defaults to None (nil on the wire)."""
     meta = {"dtype": dtype, "shape": shape}
     if optional:
         return dataclasses.field(default=None, metadata=meta)
