@@ -13,6 +13,8 @@ Run: ``.venv/bin/python -m benchmarks.replay_requests out/requests/clutter_0000 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import statistics
 import sys
 import time
@@ -45,12 +47,12 @@ def _service(name: str) -> Service:
     raise SystemExit(f"replay supports grasp, motion and perception, not {name!r}")
 
 
-def _strip(value: Any) -> Any:
-    """The decoded wire value with timing fields removed (maps walked recursively)."""
+def _strip(value: Any, ignored: frozenset[str] = TIMING_FIELDS) -> Any:
+    """The decoded wire value with the `ignored` fields removed (maps walked recursively)."""
     if isinstance(value, dict):
-        return {k: _strip(v) for k, v in value.items() if k not in TIMING_FIELDS}
+        return {k: _strip(v, ignored) for k, v in value.items() if k not in ignored}
     if isinstance(value, list):
-        return [_strip(v) for v in value]
+        return [_strip(v, ignored) for v in value]
     return value
 
 
@@ -81,7 +83,18 @@ def main() -> None:
     parser.add_argument("dir", type=Path, help="directory written by profile_episode --record")
     parser.add_argument("--service", default=K.GRASP, help="grasp, motion or perception")
     parser.add_argument("--repeats", type=int, default=1, help="timed runs per request")
+    parser.add_argument(
+        "--ignore",
+        action="append",
+        default=[],
+        metavar="FIELD",
+        help="also leave this field out of the comparison (repeatable), e.g. rejected: "
+        "the grasp planner's diagnostic counts",
+    )
+    parser.add_argument("--profile", type=int, metavar="N", help="cProfile the calls, print top N")
     args = parser.parse_args()
+    ignored = TIMING_FIELDS | frozenset(args.ignore)
+    profiler = cProfile.Profile() if args.profile else None
     requests = sorted(args.dir.glob(f"*-{args.service}-*.req"))
     if not requests:
         raise SystemExit(f"no recorded {args.service} requests in {args.dir}")
@@ -96,11 +109,16 @@ def main() -> None:
         best = float("inf")
         for _ in range(args.repeats):
             t0 = time.perf_counter()
+            if profiler is not None:
+                profiler.enable()
             reply = handler(request)
+            if profiler is not None:
+                profiler.disable()
             best = min(best, time.perf_counter() - t0)
         times.setdefault(endpoint, []).append(best)
-        old = _strip(msgpack.unpackb(path.with_suffix(".rep").read_bytes(), strict_map_key=False))
-        new = _strip(msgpack.unpackb(codec.encode(reply), strict_map_key=False))
+        old_wire = msgpack.unpackb(path.with_suffix(".rep").read_bytes(), strict_map_key=False)
+        old = _strip(old_wire, ignored)
+        new = _strip(msgpack.unpackb(codec.encode(reply), strict_map_key=False), ignored)
         diffs = _differences(old, new)
         same += not diffs
         if diffs:
@@ -108,6 +126,8 @@ def main() -> None:
     for endpoint, ts in times.items():
         print(f"{args.service}/{endpoint}: {len(ts)} calls, mean {statistics.mean(ts):.3f} s, "
               f"median {statistics.median(ts):.3f} s, total {sum(ts):.2f} s")  # fmt: skip
+    if profiler is not None:
+        pstats.Stats(profiler).sort_stats("tottime").print_stats(args.profile)
     print(f"same answers: {same}/{len(requests)}")
     sys.exit(0 if same == len(requests) else 1)
 

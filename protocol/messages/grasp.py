@@ -35,7 +35,9 @@ class ObjectGrasps:
         object_id: the object.
         grasps: valid grasps, best first.
         n_candidates: candidates generated before validation.
-        rejected: rejection reason -> count (evidence of why grasps are missing).
+        rejected: rejection reason -> count (evidence of why grasps are missing);
+            "not_checked" counts the candidates left unvalidated once the planner had found
+            its quota of valid grasps.
         blocked_by: other object id -> share of this object's reachable-but-blocked grasps
             that the other object blocks, in [0, 1]; empty when the object has a valid grasp
             (paper: blocked-by edges only for objects without one).

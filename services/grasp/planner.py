@@ -37,6 +37,7 @@ STATUSES = (
     "self_collision",
     "empty",
     "too_few_points",
+    "not_checked",  # not validated: the best `max_valid_per_object` valid ones were found
 )
 
 
@@ -78,10 +79,12 @@ class ObjectGrasps:
     Attributes:
         object_id: the object.
         valid: up to `max_valid_per_object` valid grasps, score descending, with IK solutions.
-        n_candidates: candidates generated (and validated).
-        status_counts: candidates per validation status (all statuses present, zeros too);
-            "too_few_points" is 1 when the cloud had fewer than `min_object_points` points
-            and no candidate was generated for it.
+        n_candidates: candidates generated.
+        status_counts: candidates per validation status (all statuses present, zeros too,
+            summing to `n_candidates`); validation stops at the `max_valid_per_object`-th
+            valid candidate, so the rest count as "not_checked"; "too_few_points" is 1 when
+            the cloud had fewer than `min_object_points` points and no candidate was
+            generated for it.
         blocked_by: blocking object id -> weight in (0, 1] (see `relations.py`); empty when
             the object has a valid grasp (the paper's B holds no edge out of such objects).
         blocker_sets: minimal sets of objects whose removal frees a reachable grasp; an
@@ -154,6 +157,7 @@ class GraspPlanner:
             base_seeds = seeds_toward(self.robot, points.mean(axis=0)) if len(points) else []
             seeds = base_seeds
             results: list[GraspResult] = []
+            n_valid = 0
             # The hand-only checks need no IK seed: one batch over all candidates first.
             hand = validator.geometry_statuses(oid, candidates)
             for cand, cand_hand in zip(candidates, hand, strict=True):
@@ -161,13 +165,18 @@ class GraspPlanner:
                 results.append(result)
                 if result.q_grasp_rad is not None:
                     seeds = [result.q_grasp_rad, *base_seeds]  # nearby grasps converge from here
+                n_valid += result.status == "valid"
+                if n_valid == self.config.max_valid_per_object:
+                    # Candidates come best first, so these are the best valid grasps; and
+                    # with a valid grasp the object has no blocked-by edge and its only
+                    # minimal blocker set is the empty one: the rest cannot change the answer.
+                    break
             counts: Counter[str] = Counter(r.status for r in results)
-            valid = sorted(
-                (r for r in results if r.status == "valid"), key=lambda r: -r.candidate.score
-            )
+            counts["not_checked"] = len(candidates) - len(results)
+            valid = [r for r in results if r.status == "valid"]
             out[oid] = ObjectGrasps(
                 object_id=oid,
-                valid=valid[: self.config.max_valid_per_object],
+                valid=valid,
                 n_candidates=len(candidates),
                 status_counts={s: counts[s] for s in STATUSES},
                 blocked_by=grasp_blocked_by(results),

@@ -37,6 +37,28 @@ def test_isolated_box_gets_valid_top_down_grasps(planner, robot, make_scene) -> 
         assert g.candidate.width_m == pytest.approx(0.05, abs=2e-3)
 
 
+def test_validation_stops_at_the_quota_with_the_same_answer(robot, make_scene) -> None:
+    """Stopping at the 10th valid candidate gives the grasps, blocked-by edges and blocker
+    sets that validating every candidate gives; the rest are counted as not checked."""
+    points, normals = make_scene(
+        [((0.05, 0.05, 0.10), (0.5, 0.0, 0.05)), ((0.05, 0.05, 0.10), (0.5, 0.06, 0.05))]
+    )
+    quota = GraspPlanner(GraspPlannerConfig(max_valid_per_object=10), robot)
+    every = GraspPlanner(GraspPlannerConfig(max_valid_per_object=10_000), robot)
+    a = quota.plan(points, normals, 0.0, seed=3)
+    b = every.plan(points, normals, 0.0, seed=3)
+    for oid in (1, 2):
+        assert a[oid].status_counts["not_checked"] > 0
+        assert b[oid].status_counts["not_checked"] == 0
+        assert sum(a[oid].status_counts.values()) == a[oid].n_candidates == b[oid].n_candidates
+        assert len(a[oid].valid) == 10 and len(b[oid].valid) > 10
+        for ga, gb in zip(a[oid].valid, b[oid].valid[:10], strict=True):
+            np.testing.assert_array_equal(ga.T_world_hand, gb.T_world_hand)
+            np.testing.assert_array_equal(ga.q_grasp_rad, gb.q_grasp_rad)
+        assert a[oid].blocked_by == b[oid].blocked_by == {}
+        assert a[oid].blocker_sets == b[oid].blocker_sets == (frozenset(),)
+
+
 def test_box_wider_than_the_gripper_has_no_valid_grasp(planner, make_scene) -> None:
     """A 12 cm cube fits no 8 cm opening: no candidate, no valid grasp, no relation."""
     points, normals = make_scene([((0.12, 0.12, 0.12), (0.5, 0.0, 0.06))])
