@@ -31,11 +31,11 @@ from services.common.service import Service
 TIMING_FIELDS = frozenset({"elapsed_s", "planning_s"})
 
 
-def _service(name: str) -> Service:
+def _service(name: str, processes: int) -> Service:
     if name == K.GRASP:
         from services.grasp.service import GraspService
 
-        return GraspService()
+        return GraspService(processes=processes)
     if name == K.MOTION:
         from services.motion.service import MotionService
 
@@ -91,6 +91,9 @@ def main() -> None:
         help="also leave this field out of the comparison (repeatable), e.g. rejected: "
         "the grasp planner's diagnostic counts",
     )
+    parser.add_argument(
+        "--processes", type=int, default=1, help="grasp: planning worker processes (default 1)"
+    )
     parser.add_argument("--profile", type=int, metavar="N", help="cProfile the calls, print top N")
     args = parser.parse_args()
     ignored = TIMING_FIELDS | frozenset(args.ignore)
@@ -98,7 +101,7 @@ def main() -> None:
     requests = sorted(args.dir.glob(f"*-{args.service}-*.req"))
     if not requests:
         raise SystemExit(f"no recorded {args.service} requests in {args.dir}")
-    service = _service(args.service)
+    service = _service(args.service, args.processes)
     routes = {ep.name: (ep.request, ep.handler) for ep in service.endpoints()}
     times: dict[str, list[float]] = {}
     same = 0
@@ -129,6 +132,7 @@ def main() -> None:
     if profiler is not None:
         pstats.Stats(profiler).sort_stats("tottime").print_stats(args.profile)
     print(f"same answers: {same}/{len(requests)}")
+    service.close()
     sys.exit(0 if same == len(requests) else 1)
 
 

@@ -134,7 +134,7 @@ class GraspPlanner:
         Returns:
             Object id -> its grasps, for every object id given (or in `only`).
         """
-        _check_inputs(points_by_id, normals_by_id)
+        check_inputs(points_by_id, normals_by_id)
         validator = GraspValidator(
             self.robot, self.config.validation, points_by_id, table_z, occlusion
         )
@@ -212,10 +212,9 @@ def _too_few_points(oid: int) -> ObjectGrasps:
     return ObjectGrasps(oid, [], 0, counts, {})
 
 
-def _check_inputs(
-    points_by_id: dict[int, np.ndarray], normals_by_id: dict[int, np.ndarray]
-) -> None:
-    """Raise InvalidRequest naming the first bad object id or array."""
+def check_inputs(points_by_id: dict[int, np.ndarray], normals_by_id: dict[int, np.ndarray]) -> None:
+    """Raise InvalidRequest naming the first bad object id or array (`GraspPlanner.plan`'s
+    input check)."""
     if set(points_by_id) != set(normals_by_id):
         raise InvalidRequest(
             "points_by_id and normals_by_id must have the same object ids",

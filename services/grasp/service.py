@@ -11,6 +11,7 @@ from protocol import messages as m
 from protocol.errors import InvalidRequest
 from services.common.service import Endpoint, Service
 from services.grasp.planner import GraspPlanner, GraspPlannerConfig
+from services.grasp.pool import PlannerPool
 
 
 class GraspService(Service):
@@ -18,9 +19,17 @@ class GraspService(Service):
 
     name = K.GRASP
 
-    def __init__(self, config: GraspPlannerConfig | None = None, instance: str = "0") -> None:
+    def __init__(
+        self,
+        config: GraspPlannerConfig | None = None,
+        instance: str = "0",
+        processes: int = 1,
+    ) -> None:
+        """`processes` > 1 plans a request's objects across that many worker processes
+        (`pool.py`): the same answers, sooner where cores are free."""
         super().__init__(instance)
         self.planner = GraspPlanner(config or GraspPlannerConfig())
+        self.pool = PlannerPool(self.planner.config, processes) if processes > 1 else None
 
     def endpoints(self) -> list[Endpoint]:
         return [Endpoint(K.GRASP_PLAN, m.GraspRequest, self.plan)]
@@ -53,7 +62,8 @@ class GraspService(Service):
         t0 = time.perf_counter()
         points = {o.object_id: o.points_world.astype(float) for o in request.scene.objects}
         normals = {o.object_id: o.normals_world.astype(float) for o in request.scene.objects}
-        result = self.planner.plan(
+        planner = self.pool or self.planner
+        result = planner.plan(
             points, normals, request.table_z_m, request.seed, occlusion=request.scene.occlusion
         )
         objects = []
@@ -79,3 +89,10 @@ class GraspService(Service):
                 )
             )
         return m.GraspPlan(objects=objects, elapsed_s=time.perf_counter() - t0)
+
+    def health_detail(self) -> dict[str, str]:
+        return {"processes": str(self.pool.processes if self.pool else 1)}
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
