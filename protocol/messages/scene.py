@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import field
 
 import numpy as np
@@ -130,7 +131,8 @@ class SceneState:
     Attributes:
         stamp_s: the observation's capture time [s].
         objects: the visible objects, sorted by id.
-        labels: HxW int32 label image (0 = background), the per-object pixel masks.
+        labels: HxW int32 label image (0 = background), the per-object pixel masks; 0x0
+            in the copies the executive sends the grasp and motion services (`geometry`).
         target_id: the target's id (with perception's own ids: the segment it believes is
             the target, 0 when it sees none).
         target_visible: whether the target has enough pixels to be called visible.
@@ -162,6 +164,15 @@ class SceneState:
     def object(self, object_id: int) -> ObjectSegment | None:
         """The segment with `object_id`, or None when it is not visible."""
         return next((o for o in self.objects if o.object_id == object_id), None)
+
+    def geometry(self) -> SceneState:
+        """This scene without its label image (labels 0x0): all that grasp and motion
+        planning read, 1.2 MB less per request at 640x480."""
+        return dataclasses.replace(self, labels=_NO_LABELS)
+
+
+_NO_LABELS = np.zeros((0, 0), np.int32)
+_NO_LABELS.flags.writeable = False
 
 
 @message("torc.SimStateRequest")

@@ -238,13 +238,14 @@ class Executive:
                 m.SceneState,
                 to.perceive_s,
             )
+            geometry = scene.geometry()  # grasp and motion planning need no label image
             plan = self._call(
                 st,
                 times,
                 K.GRASP,
                 keys.endpoint(K.GRASP, K.GRASP_PLAN),
                 m.GraspRequest(
-                    scene=scene, table_z_m=info.table_z_m, seed=st.request.seed * 1000 + step
+                    scene=geometry, table_z_m=info.table_z_m, seed=st.request.seed * 1000 + step
                 ),
                 m.GraspPlan,
                 to.grasp_s,
@@ -275,7 +276,7 @@ class Executive:
                     m.PickRequest(
                         object_id=choice,
                         grasps=grasps,
-                        scene=scene,
+                        scene=geometry,
                         start_q_rad=obs.arm_q_rad,
                         table_z_m=info.table_z_m,
                         bin=info.bin,
@@ -306,7 +307,7 @@ class Executive:
             t0,
         )
         if record.outcome != "picked_target":
-            back = self._return_to_observe(times, st, result, scene, step)
+            back = self._return_to_observe(times, st, result, geometry, step)
             disturbed = sorted(set(record.disturbed_ids) | set(back.disturbed_ids))
             record = dataclasses.replace(record, disturbed_ids=disturbed)
         record = dataclasses.replace(record, vlm=vlm, fallback=fallback)

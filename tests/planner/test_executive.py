@@ -36,6 +36,7 @@ class ScriptedCell:
         # service a new one just before it answers (a supervisor restart in between)
         self.epochs: dict[str, str] = {}
         self.restart = restart or (lambda key: False)
+        self.label_shapes: dict[str, list[tuple[int, ...]]] = {}  # endpoint -> scene labels
 
     def call_with_epoch(self, key, request, reply_type, timeout_s):
         service = "/".join(key.split("/")[2:-1])
@@ -57,6 +58,8 @@ class ScriptedCell:
     def call(self, key, request, reply_type, timeout_s):
         endpoint = key.split("/")[-1]
         self.calls.append(key)
+        if isinstance(getattr(request, "scene", None), m.SceneState):
+            self.label_shapes.setdefault(endpoint, []).append(request.scene.labels.shape)
         if endpoint == "reset":
             return m.EpisodeInfo(scene="s", target_id=TARGET, target_description="the mug",
                                  object_names={1: "mug", 2: "box", 3: "can"}, table_z_m=0.0,
@@ -135,6 +138,16 @@ def test_step_events_carry_a_picture_and_name_the_direct_pick():
     assert [(e.record.policy, e.record.object_id) for e in events] == [("random", 3), (DIRECT, 1)]
     assert events[1].record.detail == DIRECT_TEXT == "target graspable: picked directly"
     assert all(e.snapshot_png.startswith(b"\x89PNG") for e in events)
+
+
+def test_grasp_and_motion_planning_get_the_scene_without_its_label_image():
+    """The label image stays with the executive (pictures); the planners get 0x0."""
+    cell = ScriptedCell([{2}, {1}])
+    _, result = run(cell)
+    assert result.success
+    assert set(cell.label_shapes) == {"plan", "pick", "move"}
+    assert all(shape == (0, 0) for shapes in cell.label_shapes.values() for shape in shapes)
+    assert observation().segmentation.size > 0  # what perception's scene carried
 
 
 def test_policy_removes_a_blocker_then_the_target_is_picked():
