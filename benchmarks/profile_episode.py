@@ -34,11 +34,16 @@ from services.perception.segmentation import Segmenter
 from services.perception.service import PerceptionService
 from services.planner.local_cell import LocalCell
 from services.planner.policies.dg_select import DgSelectPolicy
+from services.planner.policies.oracle import OraclePolicy
 from services.planner.policies.random import RandomPolicy
 from services.sim.perturb import PerturbConfig
 from services.sim.service import SimConfig, SimService
 
-POLICIES = {"random": RandomPolicy, "dg_select": DgSelectPolicy}
+POLICIES = {
+    "random": RandomPolicy,
+    "dg_select": DgSelectPolicy,
+    "oracle": lambda: OraclePolicy("local"),  # calls the sim: connected to the cell below
+}
 
 
 class RecordingCell(LocalCell):
@@ -97,6 +102,8 @@ def main() -> None:
         cell: LocalCell = RecordingCell(args.record, "local", services)
     else:
         cell = LocalCell("local", services)
+    for service in services:
+        service.on_connect(cell)
     executive = cell.executive()
     request = m.EpisodeRequest(
         scene=args.scene, policy=args.policy, seed=args.seed, max_picks=args.max_picks,

@@ -489,11 +489,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
         manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
         served = [s.name for s in manifest.services]
         unknown = [p for p in policies if K.policy_service(p) not in served]
-        if args.segmentation != "gt" and "oracle" in policies:
-            raise ConfigError(
-                "the ORACLE names the simulator's objects, which perception's own ids do not: "
-                f"run it with --segmentation gt, not {args.segmentation}"
-            )
         if not policies or unknown:
             available = [n.removeprefix("policy/") for n in served if n.startswith("policy/")]
             raise ConfigError(

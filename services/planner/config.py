@@ -45,6 +45,9 @@ class ExecutiveConfig:
             requests small.
         label_policies: policies whose select requests also carry the segmentation label
             image (`SelectRequest.labels_png`), to map an image pixel to an object.
+        truth_policies: privileged policies that get the label image when perception's
+            ids are its own (not the simulator's), to name its segments by the true
+            objects under them: the ORACLE.
     """
 
     ns: str = "cell0"
@@ -54,3 +57,4 @@ class ExecutiveConfig:
     snapshots: bool = True
     image_policies: tuple[str, ...] = ("vlm_select", "vlm_grasps", "vlm_fixes_dg", "human")
     label_policies: tuple[str, ...] = ("human",)
+    truth_policies: tuple[str, ...] = ("oracle",)

@@ -259,7 +259,9 @@ class Executive:
         # The labelled image is drawn once, and only when a policy that reads it is asked.
         wants_image = policy in self.config.image_policies
         image = functools.cache(lambda: labelled_png(obs.rgb, scene.labels) if wants_image else b"")
-        wants_labels = policy in self.config.label_policies
+        wants_labels = policy in self.config.label_policies or (
+            policy in self.config.truth_policies and not scene.world_ids
+        )
         labels = functools.cache(lambda: encode_labels(scene.labels) if wants_labels else b"")
         vlm, fallback = m.VlmUsage(), ""
         for _ in range(self.config.max_choices_per_step):

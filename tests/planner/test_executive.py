@@ -37,6 +37,7 @@ class ScriptedCell:
         self.epochs: dict[str, str] = {}
         self.restart = restart or (lambda key: False)
         self.label_shapes: dict[str, list[tuple[int, ...]]] = {}  # endpoint -> scene labels
+        self.world_ids = True  # perception's scenes name the simulator's objects
 
     def call_with_epoch(self, key, request, reply_type, timeout_s):
         service = "/".join(key.split("/")[2:-1])
@@ -73,7 +74,8 @@ class ScriptedCell:
             return m.SceneState(stamp_s=0.0, objects=[segment(i) for i in ids],
                                 labels=request.observation.segmentation, target_id=TARGET,
                                 target_visible=TARGET in self._graspable(),
-                                camera_position_world=(0.0, 0.0, 1.0))  # fmt: skip
+                                camera_position_world=(0.0, 0.0, 1.0),
+                                world_ids=self.world_ids)  # fmt: skip
         if endpoint == "plan":
             graspable = self._graspable()
             return m.GraspPlan(objects=[
@@ -148,6 +150,16 @@ def test_grasp_and_motion_planning_get_the_scene_without_its_label_image():
     assert set(cell.label_shapes) == {"plan", "pick", "move"}
     assert all(shape == (0, 0) for shapes in cell.label_shapes.values() for shape in shapes)
     assert observation().segmentation.size > 0  # what perception's scene carried
+
+
+@pytest.mark.parametrize("world_ids", [True, False])
+def test_the_oracle_gets_the_label_image_only_with_perceptions_own_ids(world_ids):
+    asked: list[m.SelectRequest] = []
+    cell = ScriptedCell([{2}, {1}], on_select=lambda req: asked.append(req) or 2)
+    cell.world_ids = world_ids
+    run(cell, policy="oracle")
+    assert len(asked) == 1
+    assert (asked[0].labels_png != b"") == (not world_ids)
 
 
 def test_policy_removes_a_blocker_then_the_target_is_picked():

@@ -8,9 +8,12 @@ import numpy as np
 import pytest
 
 from protocol import messages as m
+from protocol.errors import InvalidRequest
 from services.grasp.planner import GraspPlanner
+from services.planner.labels_png import encode_labels
 from services.planner.local_cell import LocalCell
 from services.planner.policies.oracle import OraclePolicy, OracleSearch, reference_pick_count
+from services.planner.policies.segment_truth import SegmentTruth
 from services.sim.scene import BoxShape, ObjectSpec, Pose, Scene, TargetSpec, load_scene
 from services.sim.service import SCENE_DIR, SimConfig, SimService
 
@@ -96,6 +99,41 @@ def test_service_answers_the_first_object_of_an_optimal_order():
     assert "reference bound" in reply.rationale and "[2, 3, 4, 1]" in reply.rationale
     other = oracle.select(select_request([5, 6]))
     assert other.object_id in (5, 6)
+
+
+def test_with_perceptions_own_ids_it_answers_the_segment_of_the_object_it_chose():
+    """Segments renumbered (object k -> segment 10 + k) and the front box cut in two (the
+    larger piece 12, a sliver 30): the ORACLE answers segment 12 for object 2, and among
+    other candidates a segment of one of their objects."""
+    oracle = OraclePolicy("local")
+    sim = SimService(SimConfig(scene="demo"))
+    cell = LocalCell("local", [sim, oracle])
+    oracle.on_connect(cell)
+    truth = sim.observe(m.ObserveRequest()).segmentation
+    labels = np.where(truth > 0, truth + 10, 0)
+    rows, cols = np.nonzero(truth == 2)
+    sliver = (truth == 2) & (np.arange(truth.shape[1])[None, :] <= cols.min() + 1)
+    labels[sliver] = 30
+    assert 0 < sliver.sum() < 0.5 * len(rows)
+    segments = [12, 13, 14, 15, 16, 17, 30]
+    request = dataclasses.replace(
+        select_request(segments), target_id=11, labels_png=encode_labels(labels)
+    )
+    reply = oracle.select(request)
+    assert reply.object_id == 12
+    assert "segment 12 shows object 2" in reply.rationale
+    other = oracle.select(dataclasses.replace(request, candidates=request.candidates[3:5]))
+    assert other.object_id in (15, 16)
+
+
+def test_segment_truth_names_each_segment_by_the_object_under_most_of_it():
+    truth = np.array([[1, 1, 1, 2], [1, 1, 2, 2], [0, 0, 0, 0]])
+    labels = np.array([[5, 5, 6, 6], [5, 5, 6, 6], [7, 7, 0, 0]])
+    named = SegmentTruth.of(labels, truth)
+    assert named.object_of == {5: 1, 6: 2} and named.overlap_px == {5: 4, 6: 3}
+    assert named.segment_of(2, [5, 6, 7]) == 6 and named.segment_of(1, [6, 7]) is None
+    with pytest.raises(InvalidRequest):
+        SegmentTruth.of(labels[:2], truth)
 
 
 def test_unconnected_service_is_unavailable():

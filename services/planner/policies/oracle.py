@@ -3,8 +3,12 @@
 At every step it asks the simulator for the true object poses and the scene file, computes
 ground-truth grasp options on the true surfaces (`privileged.py`), searches pick orders for
 the fewest picks that make the target graspable (`pick_order.py`) and answers the first
-object of that order. Benchmarks report it as the reference line the other policies are
-measured against, and `reference_pick_count` gives each scene its optimal pick count.
+object of that order. With a segmentation of perception's own the request names segments:
+the ORACLE then gets their label image, names each by the true object under most of its
+pixels (`segment_truth.py`, against the simulator's segmentation of the same frame) and
+answers the segment that shows the object it chose. Benchmarks report it as the reference
+line the other policies are measured against, and `reference_pick_count` gives each scene
+its optimal pick count.
 
 Run as ``python -m services.planner.policies.oracle --ns CELL``.
 """
@@ -24,6 +28,7 @@ from protocol import messages as m
 from protocol.errors import ServiceUnavailable
 from services.common.runtime import service_main
 from services.grasp.planner import GraspPlanner
+from services.planner.labels_png import decode_labels
 from services.planner.policies.base import PolicyService
 from services.planner.policies.pick_order import SearchLimits, plan_pick_order
 from services.planner.policies.privileged import (
@@ -32,6 +37,7 @@ from services.planner.policies.privileged import (
     VisibilityConfig,
     options_around,
 )
+from services.planner.policies.segment_truth import SegmentTruth
 from services.sim.scene import Pose, Scene
 
 STATE_TIMEOUT_S = 20.0
@@ -167,10 +173,27 @@ class OraclePolicy(PolicyService):
             if oid not in gone
         }
         candidates = sorted(c.object_id for c in request.candidates)
-        order = search.order(poses, first=candidates, seed=request.seed)
-        if order is not None and order[0] in candidates:
-            return order[0], f"reference bound: optimal order {list(order)} ({len(order)} picks)"
-        return self._fallback(request, candidates, search, poses)
+        truth = self._truth(request)
+        true_of = {c: c for c in candidates} if truth is None else truth.object_of
+        true_candidates = sorted({true_of[c] for c in candidates if c in true_of})
+        order = search.order(poses, first=true_candidates, seed=request.seed)
+        if order is not None and order[0] in true_candidates:
+            why = f"reference bound: optimal order {list(order)} ({len(order)} picks)"
+            if truth is None:
+                return order[0], why
+            segment = truth.segment_of(order[0], candidates)
+            assert segment is not None  # order[0] is some candidate's object
+            return segment, f"{why}; segment {segment} shows object {order[0]}"
+        return self._fallback(request, candidates, search, poses, true_of)
+
+    def _truth(self, request: m.SelectRequest) -> SegmentTruth | None:
+        """Which object each segment shows, when the request's ids are perception's own
+        (it then carries their label image); None when they are the simulator's."""
+        if not request.labels_png:
+            return None
+        labels = decode_labels(request.labels_png)
+        frame = self._sim(K.SIM_OBSERVE, m.ObserveRequest(), m.Observation)  # same frame
+        return SegmentTruth.of(labels, frame.segmentation)
 
     def _fallback(
         self,
@@ -178,16 +201,25 @@ class OraclePolicy(PolicyService):
         candidates: list[int],
         search: OracleSearch,
         poses: dict[int, np.ndarray],
+        true_of: dict[int, int],
     ) -> tuple[int, str]:
         """No optimal order starts with a candidate: the one whose removal shows most of
         the target, then the target's main blocker by the request's weights."""
-        target = request.target_id
-        weight = {e.blocker: e.weight for e in request.blocked_by if e.blocked == target}
-        shown = {c: search.visibility.fraction(poses, frozenset({c}), target) for c in candidates}
-        best = max(candidates, key=lambda c: (round(shown[c], 2), weight.get(c, 0.0), -c))
+        target = search.scene.target.object_id  # the true target; the request's ids may not
+        believed = request.target_id  # be the simulator's: its weights name its own target
+        weight = {e.blocker: e.weight for e in request.blocked_by if e.blocked == believed}
+        visibility = search.visibility
+
+        def shown(c: int) -> float:
+            if c not in true_of:  # a segment over no object
+                return 0.0
+            return visibility.fraction(poses, frozenset({true_of[c]}), target)
+
+        fractions = {c: shown(c) for c in candidates}
+        best = max(candidates, key=lambda c: (round(fractions[c], 2), weight.get(c, 0.0), -c))
         return best, (
             f"reference bound: no order within {self.limits.max_removals} removals starts with "
-            f"a candidate; removing the one that shows most of the target ({shown[best]:.0%})"
+            f"a candidate; removing the one that shows most of the target ({fractions[best]:.0%})"
         )
 
 
