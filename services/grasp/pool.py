@@ -13,6 +13,9 @@ workers, so that a worker left with a cheap share takes the next one.
 from __future__ import annotations
 
 import multiprocessing
+import os
+import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
@@ -23,11 +26,21 @@ from protocol.messages.volume import OcclusionVolume
 from services.grasp.planner import GraspPlanner, GraspPlannerConfig, ObjectGrasps, check_inputs
 
 _planner: GraspPlanner | None = None  # a worker process's own planner
+_PARENT_POLL_S = 0.5  # how often a worker checks that its service still runs [s]
 
 
-def _start_worker(config: GraspPlannerConfig) -> None:
+def _start_worker(config: GraspPlannerConfig, service_pid: int) -> None:
     global _planner
     _planner = GraspPlanner(config)
+    threading.Thread(target=_exit_with, args=(service_pid,), daemon=True).start()
+
+
+def _exit_with(service_pid: int) -> None:
+    """End this worker once the service that started it is gone (even by SIGKILL, which
+    runs no cleanup there): a worker never outlives its service."""
+    while os.getppid() == service_pid:
+        time.sleep(_PARENT_POLL_S)
+    os._exit(0)
 
 
 def _ready() -> bool:
@@ -70,10 +83,14 @@ class PlannerPool:
         self._executor = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
-        # forkserver: workers fork from a clean server, never from this process's threads.
-        context = multiprocessing.get_context("forkserver")
+        # spawn: fresh interpreters, children of this process (never a fork of its threads,
+        # and no fork server left behind if this process is killed).
+        context = multiprocessing.get_context("spawn")
         executor = ProcessPoolExecutor(
-            self.processes, mp_context=context, initializer=_start_worker, initargs=(self.config,)
+            self.processes,
+            mp_context=context,
+            initializer=_start_worker,
+            initargs=(self.config, os.getpid()),
         )
         # Start every worker and load its robot model now, not in the first request.
         for ready in [executor.submit(_ready) for _ in range(self.processes)]:

@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -113,3 +116,51 @@ def test_the_service_with_two_processes_answers_over_the_bus_as_in_process(tmp_p
         assert [g.score for g in got.grasps] == [g.score for g in want.grasps]
         for g, w in zip(got.grasps, want.grasps, strict=True):
             np.testing.assert_array_equal(g.q_rad, w.q_rad)
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is `pid` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (OSError, IndexError, ValueError):
+                continue
+    return out
+
+
+def _running(pid: int) -> bool:
+    """Whether `pid` exists and is not a zombie waiting for its new parent to reap it."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_workers_end_when_their_service_is_killed() -> None:
+    """SIGKILL runs no cleanup in the service: its worker processes still end on their own."""
+    router = Router(free_port())
+    service = subprocess.Popen(
+        [sys.executable, "-m", "services.grasp", "--connect", router.endpoint, "--ns", "orphan",
+         "--processes", "2"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120.0
+        while len(children := _children(service.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert len(children) >= 2, "the workers did not start"
+        service.kill()
+        service.wait(10.0)
+        deadline = time.monotonic() + 10.0
+        while any(_running(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [c for c in children if _running(c)]
+        assert not left, f"worker processes {left} outlived their service"
+    finally:
+        service.kill()
+        router.close()
