@@ -15,6 +15,7 @@ from protocol.bus import Bus
 from protocol.errors import ConfigError, TorcError
 from protocol.router import Router
 from services.console.launch import add_console_args, args_of, with_console
+from services.grasp.launch_flags import add_grasp_processes_arg, with_grasp_processes
 from services.launch import flags
 from services.launch.episode import follow_episode, format_step, summary
 from services.launch.manifest import Manifest, load_manifest
@@ -68,6 +69,7 @@ def add_demo_args(parser: argparse.ArgumentParser) -> None:
         why="; the demo shows the scene as its file has it",
     )  # fmt: skip
     add_segmentation_arg(parser)
+    add_grasp_processes_arg(parser)
     add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
     add_secure_arg(parser)
@@ -104,6 +106,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         manifest = with_sim_flags(load_manifest(manifest_path(args.manifest)), sim_flags(args))
         manifest = with_sim_flags(manifest, scene_flags(args))
         manifest = with_perception_flags(manifest, perception_flags(args))
+        manifest = with_grasp_processes(manifest, args)
         manifest = with_vlm_flags(manifest, vlm_flags(args))
         K.check_name(args.ns, "namespace")
         check_policy(manifest, args.policy)

@@ -16,6 +16,7 @@ from protocol.keys import check_name
 from protocol.router import Router
 from protocol.secure import secure_router_config, tls_endpoint
 from services.console.launch import add_console_args, args_of, with_console
+from services.grasp.launch_flags import add_grasp_processes_arg, with_grasp_processes
 from services.launch import flags
 from services.launch.manifest import Manifest, check_modules, load_manifest
 from services.launch.secure import add_secure_arg
@@ -104,6 +105,7 @@ def add_up_args(parser: argparse.ArgumentParser) -> None:
         help=f"how long to wait for every service [s] (default {DEFAULT_READY_TIMEOUT_S:g})",
     )
     add_segmentation_arg(parser)
+    add_grasp_processes_arg(parser)
     add_console_args(parser)
     add_vlm_args(parser, with_defaults=False)
     add_secure_arg(parser)
@@ -122,6 +124,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         check_name(args.ns, "namespace")
         manifest = with_vlm_flags(load_manifest(manifest_path(args.manifest)), vlm_flags(args))
         manifest = with_perception_flags(manifest, perception_flags(args))
+        manifest = with_grasp_processes(manifest, args)
         check_modules(manifest, [str(REPO_ROOT), *sys.path])
         manifest, console = with_console(manifest, *args_of(args))
     except TorcError as exc:
