@@ -32,16 +32,45 @@ def resident_mb(pids: dict[str, int]) -> dict[str, float]:
     Zenoh's shared-memory pools (RssShmem, 16 MiB per session and per peer it maps) are
     left out: their pages fill as the pools' rings are first used, in every process that
     maps them, which reads as growth of each service without being its memory.
+    A service's figure includes the processes it started (the grasp service's workers).
     """
+    children = _children_by_parent()
     out = {}
     for name, pid in pids.items():
-        try:
-            status = Path(f"/proc/{pid}/status").read_text()
-        except OSError:
-            continue
-        fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
-        kb = sum(int(fields.get(k, "0 kB").split()[0]) for k in ("RssAnon", "RssFile"))
-        out[name] = kb / 1024
+        kb = [_private_kb(p) for p in _descendants(pid, children)]
+        if kb[0] is not None:  # the service itself is alive
+            out[name] = sum(k for k in kb if k is not None) / 1024
+    return out
+
+
+def _private_kb(pid: int) -> int | None:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+    return sum(int(fields.get(k, "0 kB").split()[0]) for k in ("RssAnon", "RssFile"))
+
+
+def _children_by_parent() -> dict[int, list[int]]:
+    out: dict[int, list[int]] = defaultdict(list)
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            out[ppid].append(int(entry.name))
+    return out
+
+
+def _descendants(pid: int, children: dict[int, list[int]]) -> list[int]:
+    """`pid` first, then every process below it."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(children.get(p, []))
     return out
 
 
@@ -64,7 +93,13 @@ def main() -> None:
     parser.add_argument(
         "--memory-every", type=int, default=10, help="print memory every N episodes (10)"
     )
+    parser.add_argument(
+        "--grasp-processes", type=int, default=1, help="the grasp service's --processes (1)"
+    )
     args = parser.parse_args()
+    manifest = DEFAULT_MANIFEST
+    if args.grasp_processes > 1:
+        manifest = manifest.with_args(K.GRASP, ("--processes", str(args.grasp_processes)))
     os.environ.setdefault("MUJOCO_GL", "egl")
     ns = "bench"
     keys = K.Keys(ns)
@@ -72,7 +107,7 @@ def main() -> None:
     logs = Path(tempfile.mkdtemp(prefix="torc-bench-"))
     with (
         Router(free_port()) as router,
-        Supervisor(DEFAULT_MANIFEST, router.endpoint, ns, log_dir=logs) as sup,
+        Supervisor(manifest, router.endpoint, ns, log_dir=logs) as sup,
     ):
         sup.wait_ready(120.0)
         first_memory: dict[str, float] = {}

@@ -45,6 +45,8 @@ def _run(tree: Path, args: argparse.Namespace) -> tuple[float, dict[str, float],
         sys.executable, "-m", "benchmarks.demo_episodes", "--seeds", str(args.seeds),
         "--scene", args.scene, "--policy", args.policy,
     ]  # fmt: skip
+    if tree == ROOT and args.grasp_processes > 1:  # the baseline may not have the flag
+        cmd += ["--grasp-processes", str(args.grasp_processes)]
     out = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=7200)
     if out.returncode != 0:
         raise SystemExit(f"{tree}: demo_episodes failed:\n{out.stdout[-2000:]}{out.stderr[-2000:]}")
@@ -65,6 +67,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=1, help="alternating runs of each tree")
     parser.add_argument("--scene", default="demo", help="scene (default demo)")
     parser.add_argument("--policy", default="random", help="policy both trees have")
+    parser.add_argument(
+        "--grasp-processes", type=int, default=1, help="this tree's grasp --processes (1)"
+    )
     args = parser.parse_args()
     load_start = os.getloadavg()[0]
     trees = {"baseline": _worktree(args.baseline), "this tree": ROOT}
@@ -87,7 +92,8 @@ def main() -> None:
         ratio = f"{b_mean / n_mean:.2f}x" if min(b_mean, n_mean) >= 0.005 else "-"
         print(f"{label:<14}{b_mean:>10.2f}{n_mean:>11.2f}{ratio:>8}")
     print(f"baseline {args.baseline}, scene {args.scene}, policy {args.policy}, "
-          f"{args.seeds} seeds x {args.rounds} rounds; load {load_start:.1f} at start, "
+          f"{args.seeds} seeds x {args.rounds} rounds, this tree's grasp processes "
+          f"{args.grasp_processes}; load {load_start:.1f} at start, "
           f"{os.getloadavg()[0]:.1f} at end")  # fmt: skip
 
 
