@@ -32,7 +32,7 @@ from protocol.bus import Bus
 from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.manifest import Manifest, ServiceSpec, lean_cell
-from services.launch.supervisor import Supervisor
+from services.launch.supervisor import Supervisor, sigterm_exits
 
 NS = "latency"
 CHROMIUM = "/usr/bin/chromium"
@@ -64,6 +64,7 @@ def wait_shown(page, key: str, timeout_s: float = 30.0) -> float:
 
 
 def main() -> None:
+    sigterm_exits()  # a SIGTERM still stops the services this script starts
     from playwright.sync_api import sync_playwright
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

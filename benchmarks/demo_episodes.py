@@ -23,7 +23,7 @@ from protocol.bus import Bus
 from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.manifest import DEFAULT_MANIFEST
-from services.launch.supervisor import Supervisor
+from services.launch.supervisor import Supervisor, sigterm_exits
 
 
 def resident_mb(pids: dict[str, int]) -> dict[str, float]:
@@ -85,6 +85,7 @@ def print_memory(first: dict[str, float], last: dict[str, float], n: int) -> Non
 
 
 def main() -> None:
+    sigterm_exits()  # a SIGTERM still stops the services this script starts
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5, help="episodes, seeds 0..N-1")
     parser.add_argument("--scene", default="demo", help="scene name (default demo)")

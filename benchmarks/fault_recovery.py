@@ -37,7 +37,7 @@ from protocol.bus import Bus
 from protocol.errors import TorcError
 from services.launch.manifest import lean_cell
 from services.launch.status import service_status
-from services.launch.supervisor import REPO_ROOT, Supervisor
+from services.launch.supervisor import REPO_ROOT, Supervisor, sigterm_exits
 
 NS = "faults"
 KILLED = ("sim", "perception", "grasp", "motion", "policy/random")
@@ -184,6 +184,7 @@ def router_restarts(rounds: int, logs: Path) -> list[tuple[float, float]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    sigterm_exits()  # a SIGTERM still stops the services this script starts
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.fault_recovery", description=__doc__.split("\n\n")[0]
     )

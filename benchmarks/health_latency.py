@@ -36,7 +36,7 @@ from protocol.bus import Bus
 from protocol.errors import TorcError
 from protocol.router import Router
 from services.launch.manifest import DEFAULT_MANIFEST, Manifest
-from services.launch.supervisor import Supervisor
+from services.launch.supervisor import Supervisor, sigterm_exits
 from services.robot.trajectory import MAX_REQUEST_S, MAX_SEGMENT_S
 
 NS = "healthlat"
@@ -162,6 +162,7 @@ def stats(latencies: list[float | None]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    sigterm_exits()  # a SIGTERM still stops the services this script starts
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.health_latency", description=__doc__.split("\n\n")[0]
     )

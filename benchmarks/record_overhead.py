@@ -33,7 +33,7 @@ from protocol.router import Router
 from services.launch.demo import free_port
 from services.launch.episode import follow_episode
 from services.launch.manifest import lean_cell
-from services.launch.supervisor import Supervisor
+from services.launch.supervisor import Supervisor, sigterm_exits
 from services.record.sink import RecordTopic, info_of
 
 NS = "overhead"
@@ -95,6 +95,7 @@ def _report(wall, planner, cpu, sizes, picks) -> None:
 
 
 def main() -> None:
+    sigterm_exits()  # a SIGTERM still stops the services this script starts
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5, help="episodes per mode (default 5)")
     parser.add_argument("--scene", default="demo", help="scene (default demo)")

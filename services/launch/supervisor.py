@@ -335,3 +335,11 @@ def _killpg(pgid: int, sig: int) -> None:
     """Signal a process group, ignoring one that is already gone."""
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(pgid, sig)
+
+
+def sigterm_exits() -> None:
+    """Make SIGTERM raise SystemExit in the main thread, so that a script's
+    ``with Supervisor(...)`` block stops its services on the way out. Python's default
+    SIGTERM ends the process at once, and the services, each in a session of its own, would
+    run on without it."""
+    signal.signal(signal.SIGTERM, lambda signum, _frame: sys.exit(128 + signum))

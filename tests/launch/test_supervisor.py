@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -13,7 +16,7 @@ from protocol.keys import Keys
 from protocol.messages import HealthReply, HealthRequest
 from services.launch.manifest import Manifest, ServiceSpec
 from services.launch.status import live_services
-from services.launch.supervisor import Supervisor
+from services.launch.supervisor import REPO_ROOT, Supervisor
 
 ECHO = "tests.launch.echo_service"
 NS = "launchtest"
@@ -132,3 +135,33 @@ def test_kill_unknown_name():
     with pytest.raises(ConfigError) as err:
         sup.kill("motion")
     assert err.value.evidence["valid"] == ["echo-0"]
+
+
+_SIGTERM_SCRIPT = """
+import sys, threading
+from services.launch.manifest import Manifest, ServiceSpec
+from services.launch.supervisor import Supervisor, sigterm_exits
+sigterm_exits()
+manifest = Manifest((ServiceSpec("echo", "tests.launch.echo_service"),), name="test")
+with Supervisor(manifest, sys.argv[1], "launchtest", sys.argv[2]) as sup:
+    sup.wait_ready(15.0)
+    print(sup.pids()["echo-0"], flush=True)
+    threading.Event().wait()
+"""
+
+
+def test_sigterm_to_a_script_stops_the_services_it_started(router, tmp_path):
+    """With `sigterm_exits`, SIGTERM unwinds the script's `with Supervisor` block: the
+    service, in a session of its own, does not outlive the script."""
+    script = subprocess.Popen(
+        [sys.executable, "-c", _SIGTERM_SCRIPT, router.endpoint, str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=REPO_ROOT,
+    )  # fmt: skip
+    try:
+        pid = int(script.stdout.readline())
+        assert _alive(pid)
+        script.terminate()
+        assert script.wait(20.0) == 128 + signal.SIGTERM
+        _until(lambda: not _alive(pid), 10.0, "the service stopped")
+    finally:
+        script.kill()
