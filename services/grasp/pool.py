@@ -93,8 +93,16 @@ class PlannerPool:
             initargs=(self.config, os.getpid()),
         )
         # Start every worker and load its robot model now, not in the first request.
-        for ready in [executor.submit(_ready) for _ in range(self.processes)]:
-            ready.result()
+        try:
+            for ready in [executor.submit(_ready) for _ in range(self.processes)]:
+                ready.result()
+        except BrokenProcessPool as exc:
+            executor.shutdown(wait=False, cancel_futures=True)
+            raise TorcError(
+                "the grasp planning worker processes could not start (their planner failed "
+                "to load; run with --processes 1 to see why)",
+                processes=self.processes,
+            ) from exc
         return executor
 
     def plan(
