@@ -1,4 +1,4 @@
-"""How well the classical segmentation finds the objects, against the simulator's truth.
+"""How well a segmentation backend finds the objects, against the simulator's truth.
 
 For each dataset scene at its start state (the sim service's first observation), the
 classical backend (`services.perception.segment_classical`) labels the RGB-D frame twice:
@@ -15,28 +15,49 @@ or a lift planned on such a segment meets that object's surface) and the time pe
 (median, p90). A bench-side check only: no policy sees
 the truth.
 
-Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.segmentation_accuracy [--limit N]``.
+``--backend remote`` scores the GPU server's segmenter instead (Grounding DINO + SAM 2,
+`services.segmenter`), asked over the bus as perception asks it, with each scene's target
+description: one mode, its time per frame the round trip perception waits for; it also
+counts the frames whose target label is the true target's segment. The segmenter is the
+one at ``--connect ROUTER --ns NS`` (e.g. on the GPU server), or else one this script
+starts with the flags after ``--`` (``--weights DIR``, ``--device cuda``; see
+``python -m services.segmenter --help``). It runs in its own process: torch must not share
+one with MuJoCo's EGL renderer.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.segmentation_accuracy [--limit N]``;
+``... --backend remote -- --weights ~/weights --device cuda``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import tempfile
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from protocol import keys as K
 from protocol import messages as m
+from protocol.bus import Bus
+from protocol.router import Router
 from services.common.visibility import SEEN_MIN_PIXELS
+from services.launch import flags
+from services.launch.demo import free_port
+from services.launch.manifest import Manifest, ServiceSpec
+from services.launch.supervisor import Supervisor, sigterm_exits
 from services.perception.segment_classical import segment
 from services.sim.service import SimConfig, SimService
 
 SCENES = Path(__file__).resolve().parents[1] / "data" / "scenes"
 MATCH_IOU = 0.5  # a segment and an object with at least this IoU are the same instance
 PIECE = 0.2  # a share of an object's pixels that makes a segment a piece of it
+REMOTE_TIMEOUT_S = 120.0  # one frame through the segmenter (a CPU model takes seconds) [s]
 
 
 def overlaps(pred: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -111,22 +132,52 @@ class Tally:
         )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    sigterm_exits()  # a SIGTERM still stops the segmenter this script may start
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--limit", type=int, default=None, help="only the first N scenes")
     parser.add_argument("--scenes", type=Path, default=SCENES, help="folder of clutter_*.json")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--backend", choices=("classical", "remote"), default="classical",
+        help="classical (default), or the GPU server's segmenter over the bus",
+    )  # fmt: skip
+    parser.add_argument(
+        "--connect", type=flags.endpoint, help="remote: the router of a running segmenter"
+    )
+    parser.add_argument("--ns", default="segbench", help="remote: its namespace (segbench)")
+    parser.add_argument(
+        "segmenter_args", nargs="*", metavar="-- SEGMENTER FLAGS",
+        help="remote without --connect: flags of the segmenter this script starts",
+    )  # fmt: skip
+    args = parser.parse_args(argv)
     paths = sorted(args.scenes.glob("clutter_*.json"))[: args.limit]
+    if not paths:
+        raise SystemExit(f"no clutter_*.json scenes in {args.scenes}")
     print(f"load average {os.getloadavg()[0]:.2f}; {len(paths)} scenes")
+    if args.backend == "remote":
+        with _segmenter(args) as ask:
+            _score_remote(paths, ask)
+    else:
+        _score_classical(paths)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+def _first_frame(path: Path) -> tuple[m.Observation, m.EpisodeInfo]:
+    """The scene's start state as the simulator renders it, and its episode info."""
+    sim = SimService(SimConfig(scene=str(path)))
+    try:
+        return sim.observe(m.ObserveRequest()), sim.episode_info(m.EpisodeInfoRequest())
+    finally:
+        sim.close()
+
+
+def _score_classical(paths: list[Path]) -> None:
     print("scene  known table: objects/segments/matched meanIoU over/under  |  fitted plane")
     modes = {"known table height": Tally(), "fitted table plane": Tally()}
     for path in paths:
-        sim = SimService(SimConfig(scene=str(path)))
-        obs = sim.observe(m.ObserveRequest())
-        table_z = sim.episode_info(m.EpisodeInfoRequest()).table_z_m
-        sim.close()
+        obs, info = _first_frame(path)
         line = [path.stem]
-        for tally, z in zip(modes.values(), (table_z, None), strict=True):
+        for tally, z in zip(modes.values(), (info.table_z_m, None), strict=True):
             t0 = time.perf_counter()
             labels = segment(obs.rgb, obs.depth_m, obs.camera.K, obs.camera.T_world_camera, z)
             tally.times_s.append(time.perf_counter() - t0)
@@ -134,7 +185,49 @@ def main() -> None:
         print("  ".join(line[:2]) + "  |  " + line[2])
     for name, tally in modes.items():
         print(f"{name}: {tally.summary()}")
-    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+Ask = Callable[[m.SegmentRequest], m.SegmentReply]
+
+
+@contextlib.contextmanager
+def _segmenter(args: argparse.Namespace) -> Iterator[Ask]:
+    """A call of the segmenter at ``--connect``, or of one started here (its own process)."""
+    with contextlib.ExitStack() as stack:
+        endpoint = args.connect
+        if endpoint is None:
+            router = stack.enter_context(Router(free_port()))
+            spec = ServiceSpec(K.SEGMENTER, "services.segmenter", args=tuple(args.segmenter_args))
+            logs = Path(tempfile.mkdtemp(prefix="torc-segbench-"))
+            manifest = Manifest(services=(spec,), name="segbench")
+            sup = stack.enter_context(Supervisor(manifest, router.endpoint, args.ns, logs))
+            sup.wait_ready(300.0)
+            endpoint = router.endpoint
+        bus = stack.enter_context(Bus.connect(endpoint, "segbench"))
+        keys = K.Keys(args.ns)
+        health = bus.call(keys.endpoint(K.SEGMENTER, K.HEALTH), m.HealthRequest(),
+                          m.HealthReply, 30.0)  # fmt: skip
+        print(f"segmenter: {health.detail.get('model', '?')}")
+        key = keys.endpoint(K.SEGMENTER, K.SEGMENT)
+        yield lambda request: bus.call(key, request, m.SegmentReply, REMOTE_TIMEOUT_S)
+
+
+def _score_remote(paths: list[Path], ask: Ask) -> None:
+    print("scene  remote: objects/segments/matched meanIoU over/under  target")
+    tally, target_right = Tally(), 0
+    for path in paths:
+        obs, info = _first_frame(path)
+        request = m.SegmentRequest(rgb=obs.rgb, target_description=info.target_description)
+        t0 = time.perf_counter()
+        reply = ask(request)
+        tally.times_s.append(time.perf_counter() - t0)
+        line = tally.add(reply.labels, obs.segmentation)
+        truth = obs.segmentation[reply.labels == reply.target_label] if reply.target_label else []
+        right = len(truth) > 0 and np.bincount(truth).argmax() == info.target_id
+        target_right += bool(right)
+        print(f"{path.stem}  {line}  {'right' if right else 'wrong or none'}")
+    print(f"remote segmenter: {tally.summary()}; target label on the true target in "
+          f"{target_right} of {len(paths)} frames")  # fmt: skip
 
 
 if __name__ == "__main__":
