@@ -308,14 +308,24 @@ class Executive:
             times,
             t0,
         )
+        fell_back = False  # the target fell on the way back (from a failed pick's hand)
         if record.outcome != "picked_target":
             back = self._return_to_observe(times, st, result, geometry, step)
             disturbed = sorted(set(record.disturbed_ids) | set(back.disturbed_ids))
-            record = dataclasses.replace(record, disturbed_ids=disturbed)
+            st.dropped |= {i for i in back.dropped_ids if i != info.target_id}
+            fell_back = info.target_id in back.dropped_ids
+            record = dataclasses.replace(record, disturbed_ids=disturbed, drops=len(st.dropped))
         record = dataclasses.replace(record, vlm=vlm, fallback=fallback)
         record = with_times(record, times, time.perf_counter() - t0)
         grasp = grasps[pick.grasp_index]
         snapshot = self._snapshot(obs, info, scene, plan, reply, record, grasp, bin_ids, excluded)
+        if fell_back:
+            raise EpisodeOver(
+                "step_failed",
+                "the target fell off the table on the way back to the observe pose",
+                record,
+                snapshot,
+            )
         return record, snapshot
 
     def _choose(

@@ -38,6 +38,7 @@ class ScriptedCell:
         self.restart = restart or (lambda key: False)
         self.label_shapes: dict[str, list[tuple[int, ...]]] = {}  # endpoint -> scene labels
         self.world_ids = True  # perception's scenes name the simulator's objects
+        self.back_drops: set[int] = set()  # ids that fall off during each move back
 
     def call_with_epoch(self, key, request, reply_type, timeout_s):
         service = "/".join(key.split("/")[2:-1])
@@ -103,8 +104,9 @@ class ScriptedCell:
             held = request.expected_object_id
             if held and held not in self.dropped:
                 self.in_bin.append(held)
+            fell = self.back_drops if held == 0 else self.dropped & {held}
             return m.ExecutionResult(held_object_id=held, in_bin_ids=list(self.in_bin),
-                                     dropped_ids=sorted(self.dropped & {held}),
+                                     dropped_ids=sorted(fell),
                                      final_q_rad=np.zeros(7), max_tracking_error_rad=0.0,
                                      elapsed_s=0.0, sim_time_s=1.0, reason="",
                                      disturbed_ids=self.disturbed_by(held))  # fmt: skip
@@ -160,6 +162,17 @@ def test_the_oracle_gets_the_label_image_only_with_perceptions_own_ids(world_ids
     run(cell, policy="oracle")
     assert len(asked) == 1
     assert (asked[0].labels_png != b"") == (not world_ids)
+
+
+def test_the_target_falling_on_the_way_back_ends_the_episode_with_that_reason():
+    """A non-target step whose move back knocks the target off the table: the episode ends
+    there, its step kept, with the reason (not a later policy error or a budget spent)."""
+    cell = ScriptedCell([{2}, {1}])
+    cell.back_drops = {TARGET}
+    _, result = run(cell)
+    assert not result.success and result.reason == "step_failed"
+    assert "on the way back" in result.detail
+    assert [s.object_id for s in result.steps] == [2]
 
 
 def test_policy_removes_a_blocker_then_the_target_is_picked():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from protocol import messages as m
-from protocol.errors import InvalidRequest
+from protocol.errors import InvalidRequest, PlanningFailed
 from services.grasp.planner import GraspPlanner
 from services.planner.labels_png import encode_labels
 from services.planner.local_cell import LocalCell
@@ -124,6 +124,22 @@ def test_with_perceptions_own_ids_it_answers_the_segment_of_the_object_it_chose(
     assert "segment 12 shows object 2" in reply.rationale
     other = oracle.select(dataclasses.replace(request, candidates=request.candidates[3:5]))
     assert other.object_id in (15, 16)
+
+
+def test_a_target_no_longer_on_the_table_is_a_planning_failure_not_a_crash():
+    """The simulator reports the target fallen: the ORACLE says so (PlanningFailed)."""
+    oracle = OraclePolicy("local")
+    cell = LocalCell("local", [SimService(SimConfig(scene="demo")), oracle])
+    oracle.on_connect(cell)
+    real = oracle._sim
+
+    def target_fallen(endpoint, request, reply_type):
+        reply = real(endpoint, request, reply_type)
+        return dataclasses.replace(reply, dropped_ids=[1]) if reply_type is m.SimState else reply
+
+    oracle._sim = target_fallen  # type: ignore[method-assign]
+    with pytest.raises(PlanningFailed, match="target is not on the table"):
+        oracle.select(select_request([2, 3]))
 
 
 def test_segment_truth_names_each_segment_by_the_object_under_most_of_it():

@@ -25,7 +25,7 @@ import numpy as np
 
 from protocol import keys as K
 from protocol import messages as m
-from protocol.errors import ServiceUnavailable
+from protocol.errors import PlanningFailed, ServiceUnavailable
 from services.common.runtime import service_main
 from services.grasp.planner import GraspPlanner
 from services.planner.labels_png import decode_labels
@@ -172,9 +172,18 @@ class OraclePolicy(PolicyService):
             for oid, p in state.object_positions_m.items()
             if oid not in gone
         }
+        if search.scene.target.object_id not in poses:
+            raise PlanningFailed(
+                "the target is not on the table (in the bin or fallen off): there is no "
+                "order to plan",
+                in_bin=sorted(state.in_bin_ids),
+                dropped=sorted(state.dropped_ids),
+            )
         candidates = sorted(c.object_id for c in request.candidates)
         truth = self._truth(request)
         true_of = {c: c for c in candidates} if truth is None else truth.object_of
+        # a segment may show an object that is gone (seen in the bin, or fallen in view)
+        true_of = {c: o for c, o in true_of.items() if o in poses}
         true_candidates = sorted({true_of[c] for c in candidates if c in true_of})
         order = search.order(poses, first=true_candidates, seed=request.seed)
         if order is not None and order[0] in true_candidates:
