@@ -6,8 +6,11 @@ each of them exactly the answer one process planning all of them gives. The work
 once, each with its own robot model; a request sends each share the scene (about 1 MB for
 a cluttered scene) and the worker builds its validator from it (about 13 ms).
 
-Shares: objects sorted by point count, dealt round-robin into twice as many shares as
-workers, so that a worker left with a cheap share takes the next one.
+Shares: objects sorted by point count, dealt round-robin into one share per worker. Each
+share builds its own validator, so more shares than workers cost more than they balance
+(measured on recorded requests: `benchmarks.replay_requests DIR --processes 2`). An
+object's cost varies far more than its points do, so the gain is below N-fold: the
+slowest share sets the time.
 """
 
 from __future__ import annotations
@@ -120,7 +123,7 @@ class PlannerPool:
                 planner's own errors (e.g. `InvalidRequest`).
         """
         check_inputs(points_by_id, normals_by_id)  # here, with its evidence, not in a worker
-        shares = shares_of(points_by_id, 2 * self.processes)
+        shares = shares_of(points_by_id, self.processes)
         out: dict[int, ObjectGrasps] = {}
         try:
             futures: list[Future[dict[int, ObjectGrasps]]] = [
