@@ -14,8 +14,8 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=1,
         help="plan a scene's objects across this many worker processes (default 1: in this "
-        "process); the answers are the same, and a step's grasp planning takes about 1/N "
-        "as long where N cores are free",
+        "process); the answers are the same; it is faster where cores are free and a scene "
+        "has many objects of similar cost, and each worker holds its own robot model",
     )
 
 

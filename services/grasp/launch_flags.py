@@ -14,7 +14,8 @@ def add_grasp_processes_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--grasp-processes", type=flags.positive_int, default=1, metavar="N",
         help="plan each scene's objects in N grasp worker processes (default 1); the same "
-        "grasps, sooner where N cores are free (`python -m services.grasp --processes`)",
+        "grasps, sooner where cores are free and a scene has many objects "
+        "(`python -m services.grasp --processes`)",
     )  # fmt: skip
 
 

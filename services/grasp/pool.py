@@ -3,8 +3,8 @@
 `GraspPlanner.plan` plans every object on its own (its own random stream, its own IK seeds;
 the other objects are only obstacles), so a worker planning some objects with `only=` gives
 each of them exactly the answer one process planning all of them gives. The workers start
-once, each with its own robot model; a request sends each share the scene (about 1 MB for
-a cluttered scene) and the worker builds its validator from it (about 13 ms).
+once, each with its own robot model; a request sends each share the scene (about 0.5 MB pickled
+for a cluttered scene) and the worker builds its validator from it (about 13 ms).
 
 Shares: objects sorted by point count, dealt round-robin into one share per worker. Each
 share builds its own validator, so more shares than workers cost more than they balance
