@@ -403,27 +403,35 @@ class Simulator:
         t = np.minimum(np.arange(1, int(np.ceil(duration / dt - 1e-9)) + 1) * dt, duration)
         targets = spline(t)
         commands = targets + spline(t, 1) * self._lead_s
-        t0, err_max = self.data.time, 0.0
+        # Per physics step: views into MjData made once, ufuncs into one scratch array,
+        # the same arithmetic as max(|target - measured|) with fewer temporaries.
+        model, data, step = self.model, self.data, mujoco.mj_step
+        ctrl, qpos, arm = data.ctrl[:7], data.qpos, self._arm_qpos
+        diff = np.empty(7)
+        reduce_max = np.maximum.reduce
+        t0, err_max = data.time, 0.0
         for i in range(len(t)):
-            self.data.ctrl[:7] = commands[i]
-            mujoco.mj_step(self.model, self.data)
-            err = float(np.max(np.abs(targets[i] - self.data.qpos[self._arm_qpos])))
-            err_max = max(err_max, err)
+            ctrl[:] = commands[i]
+            step(model, data)
+            np.subtract(targets[i], qpos[arm], out=diff)
+            err = float(reduce_max(np.abs(diff, out=diff)))
+            if err > err_max:
+                err_max = err
             if err > TRACKING_LIMIT_RAD:
-                self.data.ctrl[:7] = self.arm_q()  # stop where it is, like a reflex
+                ctrl[:] = self.arm_q()  # stop where it is, like a reflex
                 return (
-                    f"could not track: joint error {err:.3f} rad at t={self.data.time - t0:.2f} s"
+                    f"could not track: joint error {err:.3f} rad at t={data.time - t0:.2f} s"
                 ), err_max
             if i % 10 == 9:
                 if time.monotonic() > deadline:
-                    self.data.ctrl[:7] = self.arm_q()
+                    ctrl[:] = self.arm_q()
                     return "stopped: the caller's deadline passed", err_max
                 world_n, self_n = self._arm_contact_n()
                 if world_n + self_n > ARM_CONTACT_LIMIT_N:
-                    self.data.ctrl[:7] = self.arm_q()
+                    ctrl[:] = self.arm_q()
                     where = "with itself" if self_n > world_n else "on the static world"
                     return f"arm collided: {world_n + self_n:.0f} N {where}", err_max
-        self.data.ctrl[:7] = targets[-1]
+        ctrl[:] = targets[-1]
         return "", err_max
 
     def _run_gripper(self, close: bool) -> None:
@@ -431,10 +439,12 @@ class Simulator:
         self.data.ctrl[7:9] = FINGER_CLOSED_CTRL_M if close else FINGER_OPEN_CTRL_M
         dt = self.model.opt.timestep
         min_steps, max_steps = int(GRIPPER_MIN_S / dt), int(GRIPPER_TIMEOUT_S / dt)
+        model, data, step = self.model, self.data, mujoco.mj_step
+        qvel, fingers, speed = data.qvel, self._finger_dof, np.empty(len(self._finger_dof))
         still = 0
         for i in range(max_steps):
-            mujoco.mj_step(self.model, self.data)
-            moving = np.max(np.abs(self.data.qvel[self._finger_dof])) > GRIPPER_STILL_M_S
+            step(model, data)
+            moving = np.maximum.reduce(np.abs(qvel[fingers], out=speed)) > GRIPPER_STILL_M_S
             still = 0 if moving else still + 1
             if i >= min_steps and still >= 25:
                 break
