@@ -6,7 +6,8 @@ per-service seconds per step and the top functions by own time and by cumulative
 The raw profile is written to `out/profile/<scene>-<policy>-<seed>.prof` (outside git)
 for snakeviz or `python -m pstats`. `--record DIR` also keeps every request and reply as
 encoded bytes, in call order, for `benchmarks.replay_requests` (a service's speed and
-answers on exactly these inputs, before and after a change).
+answers on exactly these inputs, before and after a change) and `benchmarks.bytes_per_step`;
+`--compress` encodes them as services started with `--compress` do.
 
 `--segmentation classical` and `--perturb-mm 3 --perturb-deg 3` reproduce one episode of a
 `torc bench` run with those flags (give the episode's seed from its JSONL record).
@@ -49,8 +50,10 @@ POLICIES = {
 class RecordingCell(LocalCell):
     """A local cell that writes each call's encoded request and reply to `out_dir`."""
 
-    def __init__(self, out_dir: Path, ns: str, services: list[Service]) -> None:
-        super().__init__(ns, services)
+    def __init__(
+        self, out_dir: Path, ns: str, services: list[Service], compress: bool = False
+    ) -> None:
+        super().__init__(ns, services, compress)
         self.out_dir = out_dir
         self.n = 0
 
@@ -60,8 +63,8 @@ class RecordingCell(LocalCell):
         """The executive's call path (`call` goes through it too), recorded."""
         reply, epoch = super().call_with_epoch(key, request, reply_type, timeout_s)
         name = f"{self.n:04d}-{key.rsplit('/', 2)[-2]}-{key.rsplit('/', 1)[-1]}"
-        (self.out_dir / f"{name}.req").write_bytes(codec.encode(request))
-        (self.out_dir / f"{name}.rep").write_bytes(codec.encode(reply))
+        (self.out_dir / f"{name}.req").write_bytes(codec.encode(request, self.compress_min))
+        (self.out_dir / f"{name}.rep").write_bytes(codec.encode(reply, self.compress_min))
         self.n += 1
         return reply, epoch
 
@@ -94,14 +97,20 @@ def main() -> None:
     parser.add_argument(
         "--perturb-deg", type=float, default=0.0, help="per-trial yaw half-range (default 0)"
     )
+    parser.add_argument(
+        "--compress",
+        action="store_true",
+        help="encode every call as a --compress service's bus does (large arrays "
+        "Zstandard-compressed both ways), so --record holds those bytes",
+    )
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     services = _services(args)
     if args.record:
         args.record.mkdir(parents=True, exist_ok=True)
-        cell: LocalCell = RecordingCell(args.record, "local", services)
+        cell: LocalCell = RecordingCell(args.record, "local", services, args.compress)
     else:
-        cell = LocalCell("local", services)
+        cell = LocalCell("local", services, args.compress)
     for service in services:
         service.on_connect(cell)
     executive = cell.executive()

@@ -119,7 +119,9 @@ def main() -> None:
                 profiler.disable()
             best = min(best, time.perf_counter() - t0)
         times.setdefault(endpoint, []).append(best)
-        old_wire = msgpack.unpackb(path.with_suffix(".rep").read_bytes(), strict_map_key=False)
+        old_wire = codec.plain_arrays(
+            msgpack.unpackb(path.with_suffix(".rep").read_bytes(), strict_map_key=False)
+        )
         old = _strip(old_wire, ignored)
         new = _strip(msgpack.unpackb(codec.encode(reply), strict_map_key=False), ignored)
         diffs = _differences(old, new)

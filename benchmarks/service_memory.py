@@ -104,7 +104,7 @@ def _round(recorded: list[Recorded], types: dict, send: Send, r: int) -> int:
         episode = f"{path.parent.as_posix()}-r{r}"
         request = _round_request(codec.decode(request_bytes, types[endpoint]), episode)
         reply = send(endpoint, request)
-        old = _strip(msgpack.unpackb(reply_bytes, strict_map_key=False))
+        old = _strip(codec.plain_arrays(msgpack.unpackb(reply_bytes, strict_map_key=False)))
         same += not _differences(old, _strip(msgpack.unpackb(reply, strict_map_key=False)))
     return same
 

@@ -13,6 +13,12 @@ restarted service (a new epoch) from the one it talked to before.
 
 Deadlines: every query carries its caller's time budget [s] as its Zenoh attachment (ASCII,
 e.g. ``b"19.873"``), so no message type changes and no clocks need to agree across hosts.
+
+Compression: a bus made with ``compress=True`` (services' ``--compress``, for links
+between hosts) sends the large arrays of its requests Zstandard-compressed, and asks for
+compressed replies by adding `ACCEPT_ZSTD` to the attachment (``b"19.873 zstd"``); a
+serving bus compresses a reply's large arrays only for a query that asked, so a plain
+MessagePack client always gets plain arrays (`protocol.codec`, `COMPRESS_MIN_BYTES`).
 A serving bus counts it from the query's arrival: work whose deadline has passed before a
 worker takes it is refused with `RequestTimeout`, and a handler reads its own deadline with
 `protocol.deadlines.deadline()` (the sim stops executing a trajectory when it passes).
@@ -63,17 +69,21 @@ ROUTE_RETRY_S = 0.25  # a call to a key that lost its route asks again this ofte
 # observation) is then written into warm memory; Zenoh copies it out before reply returns.
 _reply_buffer = threading.local()
 IN_FLIGHT_S = 1.0  # a query that ended unanswered after this long had reached a server [s]
+ACCEPT_ZSTD = "zstd"  # the attachment token of a caller that reads compressed arrays
 
 
-def _budget_s(attachment: Any) -> float:
-    """The caller's budget [s] from a query's attachment; inf when absent or unreadable."""
+def _query_terms(attachment: Any) -> tuple[float, bool]:
+    """(the caller's budget [s], whether it accepts compressed arrays) from a query's
+    attachment; the budget is inf when absent or unreadable."""
     if attachment is None:
-        return float("inf")
+        return float("inf"), False
     try:
-        budget = float(attachment.to_bytes().decode("ascii"))
+        words = attachment.to_bytes().decode("ascii").split()
+        budget = float(words[0]) if words else float("inf")
     except (UnicodeDecodeError, ValueError):
-        return float("inf")
-    return budget if budget == budget and budget >= 0 else float("inf")
+        return float("inf"), False
+    accepts = ACCEPT_ZSTD in words[1:]
+    return (budget if budget == budget and budget >= 0 else float("inf")), accepts
 
 
 def new_epoch() -> str:
@@ -197,6 +207,8 @@ class Bus:
         service: name used in error replies sent from this bus.
         workers: threads that run request handlers (handlers of one bus share them).
         epoch: this process's epoch, sent with every reply (default: a fresh one).
+        compress: compress the large arrays of requests and ask for compressed replies
+            (see the module docstring).
     """
 
     def __init__(
@@ -205,10 +217,12 @@ class Bus:
         service: str = "client",
         workers: int = 1,
         epoch: str = "",
+        compress: bool = False,
     ) -> None:
         self.session = session
         self.service = service
         self.epoch = epoch or new_epoch()
+        self.compress = compress
         self._served: list[_Served] = []
         self._subscribers: list[Any] = []
         self._tokens: list[Any] = []
@@ -237,17 +251,19 @@ class Bus:
         workers: int = 1,
         epoch: str = "",
         secure: str | None = None,
+        compress: bool = False,
     ) -> Bus:
         """Open a client session to the router at `endpoint` (``tcp/HOST:PORT``).
 
         `secure`: a host folder of ``torc secure init``; the session then goes over mutual
         TLS and logs in with the role of `service` (`protocol.secure.role_of`).
+        `compress`: see the class.
         """
         cfg = client_config(endpoint) if secure is None else secure_client_config(
             endpoint, secure, service
         )  # fmt: skip
         session = open_session(cfg, f"{service} client")
-        return cls(session, service, workers, epoch)
+        return cls(session, service, workers, epoch, compress)
 
     # ------------------------------------------------------------ serving
 
@@ -279,12 +295,13 @@ class Bus:
             except queue.Empty:
                 continue
             try:
-                with handling(arrived + _budget_s(query.attachment)):
-                    self._answer(served, query)
+                budget_s, accepts_zstd = _query_terms(query.attachment)
+                with handling(arrived + budget_s):
+                    self._answer(served, query, accepts_zstd)
             finally:
                 query.drop()  # sends the final-reply marker now, not at garbage collection
 
-    def _answer(self, served: _Served, query: zenoh.Query) -> None:
+    def _answer(self, served: _Served, query: zenoh.Query, compressed: bool = False) -> None:
         try:
             payload = query.payload
             if payload is None:
@@ -302,7 +319,7 @@ class Bus:
             buffer = getattr(_reply_buffer, "bytes", None)
             if buffer is None:
                 buffer = _reply_buffer.bytes = bytearray()
-            codec.encode_into(reply, buffer)
+            codec.encode_into(reply, buffer, codec.COMPRESS_MIN_BYTES if compressed else None)
             query.reply(served.key, buffer, attachment=self.epoch.encode())
         except Exception as exc:  # the service must survive any request
             if not isinstance(exc, TorcError):
@@ -356,7 +373,7 @@ class Bus:
             RequestTimeout: no reply within `timeout_s` [s].
             TorcError: the service answered with an error reply (its own class).
         """
-        payload = codec.encode(request)
+        payload = codec.encode(request, codec.COMPRESS_MIN_BYTES if self.compress else None)
         tap: Tap | None = getattr(self._tap, "fn", None)
         sent_ns = time.time_ns() if tap is not None else 0
         start = time.perf_counter()
@@ -437,10 +454,11 @@ class Bus:
     def _get(self, key: str, payload: bytes, timeout_s: float) -> tuple[bool, bytes, bytes]:
         """(good, payload, attachment) of the first reply to a query on `key`;
         (False, b"", b"") when none came."""
+        terms = f"{timeout_s:.3f} {ACCEPT_ZSTD}" if self.compress else f"{timeout_s:.3f}"
         replies = self.session.get(
             key,
             payload=payload,
-            attachment=f"{timeout_s:.3f}".encode("ascii"),  # the budget (see the module doc)
+            attachment=terms.encode("ascii"),  # the budget [, zstd] (see the module doc)
             timeout=timeout_s,
             target=zenoh.QueryTarget.BEST_MATCHING,
             congestion_control=BLOCK,

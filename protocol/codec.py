@@ -6,7 +6,12 @@ Wire format (readable by plain msgpack in any language):
 * a nested struct is a map of its fields (its type is known from the parent's schema);
 * a numpy array is a map ``{"dtype": "<f4", "shape": [h, w], "data": <bin>}`` with
   little-endian C-order bytes;
-* enumerations are strings; optional fields are ``nil`` when absent.
+* enumerations are strings; optional fields are ``nil`` when absent;
+* compressed (only where the receiver asked for it, see `protocol.bus`): an array of at
+  least `COMPRESS_MIN_BYTES` may travel as ``{"dtype", "shape", "zstd": <bin>}``, a
+  Zstandard frame (its content size in the header) of the array's bytes, byte-shuffled
+  when the item size is above 1 (every element's byte 0, then every element's byte 1, ...).
+  Rendered images and depth shrink 5-8x, label images by hundreds.
 
 Encoding and decoding run in msgspec. Decoding parses into a mirror of the message type
 (`protocol.wire`), validates every field, returns arrays as views into the received bytes
@@ -17,11 +22,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import threading
 import typing
 from typing import Any, TypeVar, dataclass_transform
 
 import msgspec
 import numpy as np
+import zstandard
 
 from protocol import wire
 from protocol.errors import DecodeError
@@ -60,19 +67,47 @@ def struct(cls: type[T]) -> type[T]:
 # ---------------------------------------------------------------- encoding
 
 
-def _to_wire(value: Any) -> Any:
+COMPRESS_MIN_BYTES = 1 << 16  # arrays this large or larger are compressed when asked [bytes]
+ZSTD_LEVEL = 1  # Zstandard's fastest level: ~1.7 ms for a 640x480 RGB image here
+_zstd = threading.local()  # one compressor per thread (a compressor is not thread-safe)
+
+
+def shuffle_bytes(arr: np.ndarray) -> np.ndarray:
+    """The bytes of C-contiguous `arr` with byte k of every element together, k = 0, 1, ..."""
+    elements = arr.reshape(-1).view(np.uint8).reshape(-1, arr.dtype.itemsize)
+    planes = np.empty((arr.dtype.itemsize, elements.shape[0]), np.uint8)
+    for k in range(arr.dtype.itemsize):  # one byte column at a time: the fastest way here
+        planes[k] = elements[:, k]
+    return planes
+
+
+def _compressed(arr: np.ndarray) -> bytes:
+    compressor = getattr(_zstd, "compressor", None)
+    if compressor is None:
+        compressor = _zstd.compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+    raw = shuffle_bytes(arr) if arr.dtype.itemsize > 1 else arr
+    return compressor.compress(memoryview(raw.reshape(-1).view(np.uint8)))  # type: ignore[arg-type]
+
+
+def _to_wire(value: Any, compress_min: int | None) -> Any:
     if isinstance(value, np.ndarray):
         arr = np.ascontiguousarray(value)
         if arr.dtype.byteorder == ">":
             arr = arr.astype(arr.dtype.newbyteorder("<"))
+        head = {"dtype": arr.dtype.str, "shape": list(arr.shape)}
+        if compress_min is not None and arr.nbytes >= max(compress_min, 1):
+            return {**head, "zstd": _compressed(arr)}
         data = memoryview(arr).cast("B") if arr.size else b""  # type: ignore[arg-type]  # no copy
-        return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": data}
+        return {**head, "data": data}
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _to_wire(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {
+            f.name: _to_wire(getattr(value, f.name), compress_min)
+            for f in dataclasses.fields(value)
+        }
     if isinstance(value, dict):
-        return {k: _to_wire(v) for k, v in value.items()}
+        return {k: _to_wire(v, compress_min) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_to_wire(v) for v in value]
+        return [_to_wire(v, compress_min) for v in value]
     if isinstance(value, np.generic):
         return value.item()
     return value
@@ -81,29 +116,53 @@ def _to_wire(value: Any) -> Any:
 _ENCODER = msgspec.msgpack.Encoder()
 
 
-def _body(msg: Any) -> dict[str, Any]:
+def _body(msg: Any, compress_min: int | None) -> dict[str, Any]:
     """The wire map of a registered message: type tag, schema version, then its fields."""
     name = getattr(type(msg), "TYPE_NAME", None)
     if name is None:
         raise TypeError(f"{type(msg).__name__} is not a registered torc message")
     body = {"type": name, "v": type(msg).SCHEMA_VERSION}
-    body.update(_to_wire(msg))
+    body.update(_to_wire(msg, compress_min))
     return body
 
 
-def encode(msg: Any) -> bytes:
-    """Encode a registered message to MessagePack bytes (each array copied once, into them)."""
-    return _ENCODER.encode(_body(msg))
+def encode(msg: Any, compress_min: int | None = None) -> bytes:
+    """Encode a registered message to MessagePack bytes (each array copied once, into them).
+
+    `compress_min`: arrays of at least this many bytes go Zstandard-compressed (see the
+    module docstring); None (default): none is.
+    """
+    return _ENCODER.encode(_body(msg, compress_min))
 
 
-def encode_into(msg: Any, buffer: bytearray) -> None:
+def encode_into(msg: Any, buffer: bytearray, compress_min: int | None = None) -> None:
     """Encode a registered message into `buffer`, resized to hold exactly its bytes.
 
     The same bytes as `encode`, written into memory the caller reuses: a large message
     (an observation) then costs one copy of its arrays into memory that is already
     mapped and warm, instead of into a fresh allocation.
     """
-    _ENCODER.encode_into(_body(msg), buffer)
+    _ENCODER.encode_into(_body(msg, compress_min), buffer)
+
+
+def plain_arrays(tree: Any) -> Any:
+    """A msgpack-decoded message tree with every compressed array map replaced by its
+    plain ``{"dtype", "shape", "data"}`` form (for tools that read the wire maps).
+
+    Raises:
+        DecodeError: a compressed array is corrupt or does not hold its shape's bytes.
+    """
+    if isinstance(tree, dict):
+        if "zstd" in tree and set(tree) == {"dtype", "shape", "zstd"}:
+            try:
+                arr = wire.decompress_array(tree["dtype"], tree["shape"], memoryview(tree["zstd"]))
+            except wire.Bad as bad:
+                raise DecodeError(bad.message, field="<array>") from None
+            return {"dtype": tree["dtype"], "shape": tree["shape"], "data": arr.tobytes()}
+        return {k: plain_arrays(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [plain_arrays(v) for v in tree]
+    return tree
 
 
 # ---------------------------------------------------------------- decoding

@@ -25,7 +25,7 @@ import numpy as np
 
 from protocol import errors, keys
 from protocol import messages as _messages  # registers every message
-from protocol.codec import REGISTRY
+from protocol.codec import COMPRESS_MIN_BYTES, REGISTRY
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "docs" / "protocol.md"
@@ -49,6 +49,9 @@ with a plain MessagePack library; nothing requires torc's Python code.
 * Epochs: every reply carries the answering process's epoch (16 hex digits, new at every
   start) as the Zenoh attachment of a good reply, or as `evidence["epoch"]` of an error reply.
   A caller that sees a new epoch mid-episode knows the service restarted.
+* A query's attachment, when present, is ASCII: the caller's time budget in seconds
+  (`19.873`), optionally followed by ` zstd` when the caller reads compressed arrays (see
+  below). A query without ` zstd` (or without an attachment) gets plain arrays only.
 
 ## Encoding
 
@@ -58,6 +61,12 @@ with a plain MessagePack library; nothing requires torc's Python code.
 * An array is a map `{"dtype": "<f4", "shape": [h, w], "data": <bin>}`: little-endian,
   C-order bytes; allowed dtypes: {dtypes}. `len(data)` must equal the product of
   `shape` times the item size.
+* A compressed array (sent by torc services started with `--compress`, and in replies to
+  queries that asked for it) is `{{"dtype", "shape", "zstd": <bin>}}` instead: one Zstandard
+  frame whose header declares the content size, which must equal the product of `shape`
+  times the item size; its content is the array's bytes, byte-shuffled when the item size
+  is above 1 (byte 0 of every element, then byte 1 of every element, ...). Only arrays of
+  {compress_min} bytes or more are compressed.
 * Floats must be finite (NaN and inf are decode errors). Enumerations are strings.
   `dict[int, ...]` maps have **integer keys** on the wire (msgpack allows them).
 * Units are in the field names' suffixes and in the brackets below (`_m` metres, `_rad`,
@@ -285,7 +294,9 @@ def render() -> str:
 
     messages = sorted(REGISTRY.values(), key=lambda c: (c.__module__, c.__name__))
     dtypes = ", ".join(f"`{d}`" for d in sorted(ALLOWED_DTYPES))
-    lines = [INTRO.replace("{dtypes}", dtypes), *endpoints_section(), *topics_section()]
+    intro = INTRO.replace("{dtypes}", dtypes).replace("{{", "{").replace("}}", "}")
+    intro = intro.replace("{compress_min}", f"{COMPRESS_MIN_BYTES:,}".replace(",", " "))
+    lines = [intro, *endpoints_section(), *topics_section()]
     lines += errors_section()
     lines += ["## Messages", ""]
     module = ""

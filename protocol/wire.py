@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 import types
 import typing
 from collections.abc import Callable
@@ -21,6 +22,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import msgspec
 import numpy as np
+import zstandard
 
 ALLOWED_DTYPES = frozenset(
     ["|b1", "|u1", "|i1", "<u2", "<i2", "<u4", "<i4", "<u8", "<i8", "<f2", "<f4", "<f8"]
@@ -34,11 +36,13 @@ NON_FINITE_HINTS = (f">= {-_FLOAT_MAX}", f"<= {_FLOAT_MAX}")  # in msgspec's mes
 
 
 class ArrayWire(msgspec.Struct, forbid_unknown_fields=True):
-    """An array on the wire: dtype string, shape, little-endian C-order bytes (a view)."""
+    """An array on the wire: dtype string, shape, and either its little-endian C-order
+    bytes (`data`, a view) or a Zstandard frame of them, byte-shuffled (`zstd`)."""
 
     dtype: str
     shape: list[Annotated[int, msgspec.Meta(ge=0)]]
-    data: memoryview
+    data: memoryview | msgspec.UnsetType = msgspec.UNSET
+    zstd: memoryview | msgspec.UnsetType = msgspec.UNSET
 
 
 class Bad(Exception):
@@ -65,6 +69,64 @@ def _identity(value: Any) -> Any:
 
 
 _DTYPES = {name: np.dtype(name) for name in ALLOWED_DTYPES}  # parsed once, not per array
+_unzstd = threading.local()  # one decompressor per thread (not thread-safe)
+
+
+def _checked_size(dtype: str, shape: list[int]) -> tuple[np.dtype, int]:
+    """(dtype, byte count) of an array header; raises `Bad` for a dtype not allowed or a
+    size over `MAX_ARRAY_BYTES`."""
+    dt = _DTYPES.get(dtype)
+    if dt is None:
+        raise Bad(f"dtype {dtype!r} not allowed (allowed: {sorted(ALLOWED_DTYPES)})")
+    if len(shape) > MAX_ARRAY_NDIM:
+        raise Bad(f"{len(shape)} axes, at most {MAX_ARRAY_NDIM} allowed")
+    if any(s > MAX_ARRAY_BYTES for s in shape):  # even beside a 0-length axis
+        raise Bad(f"shape {shape} has an axis longer than {MAX_ARRAY_BYTES}")
+    # Python ints: a NumPy product wraps around ([2**32, 2**32] would give 0 bytes).
+    nbytes = math.prod(shape) * dt.itemsize
+    if nbytes > MAX_ARRAY_BYTES:
+        raise Bad(f"shape {shape} {dtype} is {nbytes} bytes, over {MAX_ARRAY_BYTES}")
+    return dt, nbytes
+
+
+def decompress_array(dtype: str, shape: list[int], frame: memoryview) -> np.ndarray:
+    """The read-only array that a compressed array map holds (`protocol.codec`'s format).
+
+    The frame must declare exactly the shape's byte count as its content size, so nothing
+    larger than the array is ever allocated (a frame that claims less or more, or none, is
+    refused before decompressing).
+
+    Raises:
+        Bad: dtype or size not allowed, a frame of another size, or corrupt data.
+    """
+    dt, nbytes = _checked_size(dtype, shape)
+    try:
+        declared = zstandard.frame_content_size(frame)
+    except zstandard.ZstdError as exc:
+        raise Bad(f"zstd data is not a Zstandard frame: {exc}") from None
+    if declared != nbytes:
+        said = "no size" if declared < 0 else f"{declared} bytes"
+        raise Bad(f"zstd frame declares {said}; shape {shape} {dtype} is {nbytes} bytes")
+    decompressor = getattr(_unzstd, "d", None)
+    if decompressor is None:
+        decompressor = _unzstd.d = zstandard.ZstdDecompressor()
+    try:
+        raw = decompressor.decompress(frame, max_output_size=nbytes)
+    except zstandard.ZstdError as exc:
+        raise Bad(f"zstd data is corrupt: {exc}") from None
+    if len(raw) != nbytes:
+        raise Bad(f"zstd data holds {len(raw)} bytes; shape {shape} {dtype} is {nbytes}")
+    planes = np.frombuffer(raw, np.uint8)
+    if dt.itemsize == 1:
+        arr = planes.view(dt).reshape(shape)
+    else:  # undo the byte shuffle: plane k holds every element's byte k
+        rows = planes.reshape(dt.itemsize, -1)
+        elements = np.empty((rows.shape[1], dt.itemsize), np.uint8)
+        for k in range(dt.itemsize):  # one byte column at a time: the fastest way here
+            elements[:, k] = rows[k]
+        arr = elements.view(dt).reshape(shape)
+    arr.flags.writeable = False
+    return arr
 
 
 def _array(meta: typing.Mapping[str, Any]) -> Convert:
@@ -75,26 +137,22 @@ def _array(meta: typing.Mapping[str, Any]) -> Convert:
 
     def convert(raw: ArrayWire) -> np.ndarray:
         dtype, shape, data = raw.dtype, raw.shape, raw.data
-        dt = _DTYPES.get(dtype)
-        if dt is None:
-            raise Bad(f"dtype {dtype!r} not allowed (allowed: {sorted(ALLOWED_DTYPES)})")
+        dt, nbytes = _checked_size(dtype, shape)
         if want_dtype is not None and dt != want_dtype:
             raise Bad(f"dtype {dtype} where {want_dtype.str} is required")
         if want_shape is not None and (
             len(shape) != len(want_shape) or any(shape[i] != w for i, w in fixed_axes)
         ):
             raise Bad(f"shape {shape} does not match {list(want_shape)}")
-        if len(shape) > MAX_ARRAY_NDIM:
-            raise Bad(f"{len(shape)} axes, at most {MAX_ARRAY_NDIM} allowed")
-        if any(s > MAX_ARRAY_BYTES for s in shape):  # even beside a 0-length axis
-            raise Bad(f"shape {shape} has an axis longer than {MAX_ARRAY_BYTES}")
-        # Python ints: a NumPy product wraps around ([2**32, 2**32] would give 0 bytes).
-        nbytes = math.prod(shape) * dt.itemsize
-        if nbytes > MAX_ARRAY_BYTES:
-            raise Bad(f"shape {shape} {dtype} is {nbytes} bytes, over {MAX_ARRAY_BYTES}")
-        if nbytes != data.nbytes:
-            raise Bad(f"{data.nbytes} bytes of data for shape {shape} {dtype}")
-        arr = np.frombuffer(data, dtype=dt).reshape(shape)
+        if (data is msgspec.UNSET) == (raw.zstd is msgspec.UNSET):
+            raise Bad("an array carries exactly one of 'data' and 'zstd'")
+        if isinstance(raw.zstd, memoryview):
+            arr = decompress_array(dtype, shape, raw.zstd)
+        else:
+            assert isinstance(data, memoryview)
+            if nbytes != data.nbytes:
+                raise Bad(f"{data.nbytes} bytes of data for shape {shape} {dtype}")
+            arr = np.frombuffer(data, dtype=dt).reshape(shape)
         if dt.kind == "f" and not np.isfinite(arr).all():
             raise Bad("array contains NaN or inf")
         return arr

@@ -29,10 +29,15 @@ class LocalCell:
     Args:
         ns: the cell's namespace.
         services: the services to host; default sim, perception, grasp, motion, random.
+        compress: encode requests and replies as a bus made with ``compress=True`` and its
+            servers do (large arrays Zstandard-compressed).
     """
 
-    def __init__(self, ns: str = "local", services: list[Service] | None = None) -> None:
+    def __init__(
+        self, ns: str = "local", services: list[Service] | None = None, compress: bool = False
+    ) -> None:
         self.keys = K.Keys(ns)
+        self.compress_min = codec.COMPRESS_MIN_BYTES if compress else None
         self.services = services or [
             SimService(SimConfig()),
             PerceptionService(),
@@ -62,11 +67,11 @@ class LocalCell:
             raise ServiceUnavailable(f"nothing serves {key} in this local cell", key=key)
         request_type, handler, service = self._routes[key]
         try:
-            reply = handler(codec.decode(codec.encode(request), request_type))
+            reply = handler(codec.decode(codec.encode(request, self.compress_min), request_type))
         except TorcError as exc:
             exc.evidence.setdefault("epoch", service.epoch)
             raise
-        return codec.decode(codec.encode(reply), reply_type), service.epoch
+        return codec.decode(codec.encode(reply, self.compress_min), reply_type), service.epoch
 
     def publish(self, key: str, msg: Any) -> None:
         """Keep published messages (step events) for inspection."""
