@@ -7,6 +7,8 @@ grasps from the robot's side (both work on single-view clouds).
 
 from __future__ import annotations
 
+import hashlib
+import struct
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -22,6 +24,7 @@ from services.grasp.candidates import (
     generate_candidates,
 )
 from services.grasp.footprint import FootprintConfig, footprint_candidates
+from services.grasp.memo import Memo
 from services.grasp.relations import blocker_sets, grasp_blocked_by
 from services.grasp.side import SideConfig, side_candidates
 from services.grasp.slab import HandReach
@@ -39,6 +42,11 @@ STATUSES = (
     "too_few_points",
     "not_checked",  # not validated: the best `max_valid_per_object` valid ones were found
 )
+# Across requests (`services/grasp/memo.py`): the shape-only candidates of this many object
+# clouds (a scene has up to ~20 objects: a few steps' worth), and this many IK solves
+# (a request of a 16-object scene makes about 1,000).
+SHAPE_MEMO_OBJECTS = 64
+IK_MEMO_SOLVES = 8192
 
 
 @dataclass(frozen=True)
@@ -110,6 +118,8 @@ class GraspPlanner:
     def __init__(self, config: GraspPlannerConfig | None = None, robot: RobotModel | None = None):
         self.config = config or GraspPlannerConfig()
         self.robot = robot or load_robot()
+        self.shape_memo: Memo[tuple[Candidate, ...]] = Memo(SHAPE_MEMO_OBJECTS)
+        self.ik_memo: Memo[np.ndarray | None] = Memo(IK_MEMO_SOLVES)
 
     def plan(
         self,
@@ -136,7 +146,7 @@ class GraspPlanner:
         """
         check_inputs(points_by_id, normals_by_id)
         validator = GraspValidator(
-            self.robot, self.config.validation, points_by_id, table_z, occlusion
+            self.robot, self.config.validation, points_by_id, table_z, occlusion, self.ik_memo
         )
         envelope = validator.hand.envelope()
         reach = HandReach.from_hand(validator.hand)
@@ -196,13 +206,33 @@ class GraspPlanner:
         """All generators' candidates for one object, best score first (stable)."""
         cfg = self.config
         found = [
-            *footprint_candidates(points, table_z=table_z, reach=reach, config=cfg.footprint),
-            *side_candidates(points, table_z=table_z, reach=reach, config=cfg.side),
+            *self._shape_candidates(points, table_z, reach),
             *generate_candidates(
                 points, normals, table_z=table_z, hand=envelope, rng=rng, config=cfg.candidates
             ),
         ]
         return sorted(found, key=lambda c: -c.score)
+
+    def _shape_candidates(
+        self, points: np.ndarray, table_z: float, reach: HandReach
+    ) -> tuple[Candidate, ...]:
+        """Top-down and side candidates: a function of the cloud and the table height only,
+        remembered across requests (their arrays read-only, so no caller can change them)."""
+
+        def make() -> tuple[Candidate, ...]:
+            cfg = self.config
+            found = (
+                *footprint_candidates(points, table_z=table_z, reach=reach, config=cfg.footprint),
+                *side_candidates(points, table_z=table_z, reach=reach, config=cfg.side),
+            )
+            for c in found:
+                c.T_world_hand.setflags(write=False)
+                c.contacts_world.setflags(write=False)
+            return found
+
+        key = hashlib.blake2b(points.tobytes(), digest_size=20)
+        key.update(struct.pack("<qd", len(points), table_z))
+        return self.shape_memo.get_or_make(key.digest(), make)
 
 
 def _too_few_points(oid: int) -> ObjectGrasps:

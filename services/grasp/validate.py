@@ -21,6 +21,7 @@ between the fingers blocks the grasp.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -33,6 +34,7 @@ from services.grasp.arm_clearance import ArmClearance, ArmTableCheck
 from services.grasp.candidates import Candidate
 from services.grasp.hand import HandModel
 from services.grasp.hand_check import HandCheck
+from services.grasp.memo import Memo
 from services.grasp.occluded import OccludedRegions, OcclusionRule
 from services.robot.kinematics import solve_ik
 from services.robot.model import RobotModel
@@ -140,6 +142,8 @@ class GraspValidator:
         table_z: table top height [m].
         occlusion: the scene's occlusion volume; None: no region blocks (rule 4 and the
             region part of rule 5 do nothing).
+        ik_memo: IK solves by pose and seed to share (the planner's, across requests; it
+            must hold solves of this `robot` and `config` only); None: this validator's own.
     """
 
     def __init__(
@@ -149,6 +153,7 @@ class GraspValidator:
         points_by_id: dict[int, np.ndarray],
         table_z: float,
         occlusion: OcclusionVolume | None = None,
+        ik_memo: Memo[np.ndarray | None] | None = None,
     ) -> None:
         self.robot = robot
         self.config = config
@@ -156,7 +161,8 @@ class GraspValidator:
         self.hand = HandModel.from_robot(
             robot, config.pre_close_opening_m, config.hand_margin_m, config.pregrasp_distance_m
         )
-        self._solved: dict[tuple[bytes, bytes], np.ndarray | None] = {}  # IK by pose, seed
+        # IK by (pose, seed): this validator's own, or the planner's memo across requests
+        self._solved: Memo[np.ndarray | None] = Memo(1 << 16) if ik_memo is None else ik_memo
         self._back = np.eye(4)  # grasp -> pre-grasp: back along the approach axis
         self._back[2, 3] = -config.pregrasp_distance_m
         self._arm = ArmTableCheck(robot, config.table_exempt_links)
@@ -199,14 +205,13 @@ class GraspValidator:
         pre-grasp retry the same pose from the same seeds."""
         pose = T_world_hand.tobytes()
         for q_seed in seeds:
-            key = (pose, np.asarray(q_seed, float).tobytes())
-            if key not in self._solved:
-                self._solved[key] = solve_ik(
-                    self.robot, T_world_hand, q_seed, max_iters=self.config.ik_max_iters
-                )
-            q = self._solved[key]
+            key = pose + np.asarray(q_seed, float).tobytes()
+            solve = functools.partial(
+                solve_ik, self.robot, T_world_hand, q_seed, max_iters=self.config.ik_max_iters
+            )
+            q = self._solved.get_or_make(key, solve)
             if q is not None:
-                return q
+                return q.copy()  # the memo's own stays as it was solved
         return None
 
     def _reach(

@@ -176,3 +176,43 @@ def test_too_few_points_are_counted_not_grasped(planner, make_scene) -> None:
     assert sliver.status_counts["too_few_points"] == 1
     assert sum(sliver.status_counts.values()) == 1
     assert result[1].status_counts["too_few_points"] == 0 and len(result[1].valid) == 10
+
+
+def _answers(plan):
+    """Every field of a plan that a caller reads, arrays as bytes."""
+    return {
+        oid: (
+            g.n_candidates,
+            g.status_counts,
+            g.blocked_by,
+            g.blocker_sets,
+            [(r.status, r.T_world_hand.tobytes(), r.q_grasp_rad.tobytes()) for r in g.valid],
+        )
+        for oid, g in plan.items()
+    }
+
+
+def test_a_later_request_reuses_unmoved_objects_work_and_answers_the_same(robot, make_scene):
+    """After one object of three is removed, the next request (another seed, as the
+    executive's next step sends) looks the others' shape-only candidates and IK solves up
+    instead of recomputing them, and answers exactly what a fresh planner answers."""
+    boxes = [
+        ((0.05, 0.05, 0.10), (0.5, 0.0, 0.05)),
+        ((0.05, 0.05, 0.10), (0.5, 0.06, 0.05)),
+        ((0.06, 0.05, 0.08), (0.45, -0.12, 0.04)),
+    ]
+    points, normals = make_scene(boxes)
+    warm = GraspPlanner(GraspPlannerConfig(), robot)
+    warm.plan(points, normals, 0.0, seed=1)
+    shape_hits, ik_hits = warm.shape_memo.hits, warm.ik_memo.hits
+    rest = {oid: points[oid] for oid in (1, 3)}, {oid: normals[oid] for oid in (1, 3)}
+    again = warm.plan(*rest, 0.0, seed=2)
+    assert warm.shape_memo.hits == shape_hits + 2
+    assert warm.ik_memo.hits > ik_hits
+    assert _answers(again) == _answers(
+        GraspPlanner(GraspPlannerConfig(), robot).plan(*rest, 0.0, seed=2)
+    )
+    remembered = [c for found in warm.shape_memo.values() for c in found]
+    assert remembered and not any(c.T_world_hand.flags.writeable for c in remembered)
+    with pytest.raises(ValueError):
+        remembered[0].T_world_hand[0, 3] = 1.0  # read-only: no caller can change the memo
