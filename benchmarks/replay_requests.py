@@ -5,7 +5,10 @@ Reads the `.req` / `.rep` pairs written by ``benchmarks.profile_episode --record
 sends every request whose key names `--service` (e.g. `grasp`, `motion`) to a fresh
 instance of that service's handler, times each call and compares the new reply with the
 recorded one field by field, ignoring the timing fields (`elapsed_s`, `planning_s`).
-A change that should not alter behaviour must print `same answers: N/N`.
+A change that should not alter behaviour must print `same answers: N/N`. Requests run in
+recorded order, so what a service remembers across requests (the grasp planner's memo of
+unmoved objects) is used as in an episode; with `--repeats` above 1 the later runs of a
+request also find that request's own work remembered, so time with the default 1.
 
 Run: ``.venv/bin/python -m benchmarks.replay_requests out/requests/clutter_0000 --service grasp``.
 """
@@ -82,7 +85,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dir", type=Path, help="directory written by profile_episode --record")
     parser.add_argument("--service", default=K.GRASP, help="grasp, motion or perception")
-    parser.add_argument("--repeats", type=int, default=1, help="timed runs per request")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="timed runs per request (default 1; see the docstring)",
+    )
     parser.add_argument(
         "--ignore",
         action="append",
