@@ -1,0 +1,98 @@
+"""Time per 640x480 frame: the sim camera's two passes against mujoco.Renderer's three.
+
+For each scene, settles it at the observe pose, then renders `--frames` frames with
+`services.sim.camera.Camera` (colour pass, then one segmentation pass whose depth buffer
+is the depth image) and with `mujoco.Renderer` as the camera used it before (colour,
+depth and segmentation passes), alternating `--rounds` times, and prints the mean ms per
+frame of each and whether the RGB, depth and object ids agree bit for bit.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.render_speed [--scenes demo clutter_0000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from services.robot.model import load_robot
+from services.sim.camera import Camera
+from services.sim.scene import load_scene
+from services.sim.simulator import OBSERVE_Q, Simulator
+from services.sim.world import CAMERA_NAME, HIDDEN_GROUP, object_body_name
+
+SCENES = Path(__file__).resolve().parents[1] / "data" / "scenes"
+
+
+class ThreePasses:
+    """mujoco.Renderer's colour, depth and segmentation passes, ids mapped to objects."""
+
+    def __init__(self, model: mujoco.MjModel, object_ids: list[int], width: int, height: int):
+        self.renderer = mujoco.Renderer(model, height=height, width=width)
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[HIDDEN_GROUP] = 0
+        self.geom_object = np.zeros(model.ngeom, np.int32)
+        for oid in object_ids:
+            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, object_body_name(oid))
+            self.geom_object[model.geom_bodyid == body] = oid
+
+    def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r = self.renderer
+        r.update_scene(data, camera=CAMERA_NAME, scene_option=self.option)
+        rgb = r.render().copy()
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32)
+        r.enable_segmentation_rendering()
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+        ids = np.where(is_geom, self.geom_object[np.where(is_geom, seg[..., 0], 0)], 0)
+        return rgb, depth, ids
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", nargs="+", default=["demo", "clutter_0000"])
+    parser.add_argument("--frames", type=int, default=10, help="frames per timing (10)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternations (3)")
+    args = parser.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    robot = load_robot()
+    print(f"load at start: {os.getloadavg()[0]:.2f}")
+    for name in args.scenes:
+        sim = Simulator(load_scene(SCENES / f"{name}.json"), robot)
+        sim.reset(OBSERVE_Q)
+        sim.settle(0.5)
+        ids = [o.id for o in sim.scene.objects]
+        camera, reference = Camera(sim.model, ids), ThreePasses(sim.model, ids, 640, 480)
+        frame, (rgb, depth, seg) = camera.render(sim.data), reference.render(sim.data)
+        same = (
+            np.array_equal(frame.rgb, rgb)
+            and np.array_equal(frame.depth_m, depth)
+            and np.array_equal(frame.segmentation, seg)
+        )
+        times: dict[str, list[float]] = {"two passes": [], "three passes": []}
+        for _ in range(args.rounds):
+            for label, renderer in (("two passes", camera), ("three passes", reference)):
+                t0 = time.perf_counter()
+                for _ in range(args.frames):
+                    renderer.render(sim.data)
+                times[label].append((time.perf_counter() - t0) / args.frames * 1e3)
+        two, three = (statistics.median(times[k]) for k in ("two passes", "three passes"))
+        print(
+            f"{name}: two passes {two:.1f} ms, three passes {three:.1f} ms per frame "
+            f"({three / two:.2f}x); pixels the same: {same}"
+        )
+        camera.close()
+        reference.renderer.close()
+        sim.close()
+    print(f"load at end: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
