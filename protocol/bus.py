@@ -13,17 +13,17 @@ restarted service (a new epoch) from the one it talked to before.
 
 Deadlines: every query carries its caller's time budget [s] as its Zenoh attachment (ASCII,
 e.g. ``b"19.873"``), so no message type changes and no clocks need to agree across hosts.
+A serving bus counts it from the query's arrival: work whose deadline has passed before a
+worker takes it is refused with `RequestTimeout`, and a handler reads its own deadline with
+`protocol.deadlines.deadline()` (the sim stops executing a trajectory when it passes).
+Health is served by a control-plane worker of its own, so it answers while a long request
+runs.
 
 Compression: a bus made with ``compress=True`` (services' ``--compress``, for links
 between hosts) sends the large arrays of its requests Zstandard-compressed, and asks for
 compressed replies by adding `ACCEPT_ZSTD` to the attachment (``b"19.873 zstd"``); a
 serving bus compresses a reply's large arrays only for a query that asked, so a plain
 MessagePack client always gets plain arrays (`protocol.codec`, `COMPRESS_MIN_BYTES`).
-A serving bus counts it from the query's arrival: work whose deadline has passed before a
-worker takes it is refused with `RequestTimeout`, and a handler reads its own deadline with
-`protocol.deadlines.deadline()` (the sim stops executing a trajectory when it passes).
-Health is served by a control-plane worker of its own, so it answers while a long request
-runs.
 
 Taps: `Bus.tapped` hands every call and publication one thread makes to a callback as an
 `Exchange` (the bytes as they went over the wire, with their times); the executive records
