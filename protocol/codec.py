@@ -7,11 +7,13 @@ Wire format (readable by plain msgpack in any language):
 * a numpy array is a map ``{"dtype": "<f4", "shape": [h, w], "data": <bin>}`` with
   little-endian C-order bytes;
 * enumerations are strings; optional fields are ``nil`` when absent;
-* compressed (only where the receiver asked for it, see `protocol.bus`): an array of at
-  least `COMPRESS_MIN_BYTES` may travel as ``{"dtype", "shape", "zstd": <bin>}``, a
+* compressed (the requests of a bus made with ``compress=True``, and the replies to its
+  queries, which ask for it: see `protocol.bus`): an array of at least
+  `COMPRESS_MIN_BYTES` may travel as ``{"dtype", "shape", "zstd": <bin>}``, a
   Zstandard frame (its content size in the header) of the array's bytes, byte-shuffled
   when the item size is above 1 (every element's byte 0, then every element's byte 1, ...).
-  Rendered images and depth shrink 5-8x, label images by hundreds.
+  A rendered RGB image shrinks about 8x, its depth about 5x, label images by hundreds
+  (`benchmarks.compression_cost`).
 
 Encoding and decoding run in msgspec. Decoding parses into a mirror of the message type
 (`protocol.wire`), validates every field, returns arrays as views into the received bytes
