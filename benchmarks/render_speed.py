@@ -6,7 +6,12 @@ is the depth image) and with `mujoco.Renderer` as the camera used it before (col
 depth and segmentation passes), alternating `--rounds` times, and prints the mean ms per
 frame of each and whether the RGB, depth and object ids agree bit for bit.
 
-Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.render_speed [--scenes demo clutter_0000]``.
+With `--shadow-sizes`, it then times the camera with the key light's shadow map at each
+size (`world.SHADOW_MAP_PX` is the simulator's) and counts the RGB pixels that differ from
+the frame at the first size (depth and ids never depend on it).
+
+Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.render_speed [--scenes demo clutter_0000]
+[--shadow-sizes 4096 2048 1024]``.
 """
 
 from __future__ import annotations
@@ -55,11 +60,51 @@ class ThreePasses:
         return rgb, depth, ids
 
 
+def _ms_per_frame(camera: Camera, data: mujoco.MjData, frames: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(frames):
+        camera.render(data)
+    return (time.perf_counter() - t0) / frames * 1e3
+
+
+def shadow_sizes(sim: Simulator, ids: list[int], sizes: list[int], frames: int, rounds: int):
+    """Print ms per frame at each shadow map size and the RGB pixels that differ from the
+    first size's frame; the model's own size is restored."""
+    quality, own = sim.model.vis.quality, sim.model.vis.quality.shadowsize
+    cameras: dict[int, Camera] = {}
+    try:
+        for size in sizes:  # the map's size is read when the render context is made
+            quality.shadowsize = size
+            cameras[size] = Camera(sim.model, ids)
+    finally:
+        quality.shadowsize = own
+    reference = cameras[sizes[0]].render(sim.data).rgb.astype(np.int16)
+    times: dict[int, list[float]] = {size: [] for size in sizes}
+    for _ in range(rounds):
+        for size in sizes:
+            times[size].append(_ms_per_frame(cameras[size], sim.data, frames))
+    first = statistics.median(times[sizes[0]])
+    for size in sizes:
+        rgb = cameras[size].render(sim.data).rgb.astype(np.int16)
+        diff = np.abs(rgb - reference).max(axis=2)
+        ms = statistics.median(times[size])
+        print(
+            f"  shadow map {size}: {ms:.1f} ms per frame ({first / ms:.2f}x the {sizes[0]}'s); "
+            f"RGB pixels differing from it {int((diff > 0).sum())} of {diff.size} "
+            f"({int((diff > 8).sum())} by more than 8 levels)"
+        )
+        cameras[size].close()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", default=["demo", "clutter_0000"])
     parser.add_argument("--frames", type=int, default=10, help="frames per timing (10)")
     parser.add_argument("--rounds", type=int, default=3, help="alternations (3)")
+    parser.add_argument(
+        "--shadow-sizes", type=int, nargs="*", default=[], metavar="PX",
+        help="also time the camera at these shadow map sizes, pixels against the first's",
+    )  # fmt: skip
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     robot = load_robot()
@@ -90,6 +135,8 @@ def main() -> None:
         )
         camera.close()
         reference.renderer.close()
+        if args.shadow_sizes:
+            shadow_sizes(sim, ids, args.shadow_sizes, args.frames, args.rounds)
         sim.close()
     print(f"load at end: {os.getloadavg()[0]:.2f}")
 

@@ -49,6 +49,11 @@ CAMERA_POS_M = (-0.25, 0.0, 0.90)
 CAMERA_TARGET_M = (0.55, -0.22, 0.0)  # table and the whole bin in view
 CAMERA_FOVY_DEG = 55.0
 HIDDEN_GROUP = 3
+# The key light's shadow map [pixels per side]; MuJoCo's default is 4096. Without a GPU
+# (Mesa's llvmpipe) the 4096^2 map was most of a frame's time; at 2048 a frame is 1.3-1.4x
+# faster and 0.2 % of its RGB pixels differ, along shadow edges; depth and ids are the same
+# (`benchmarks/render_speed.py --shadow-sizes`, `results/render_speed_shadow.txt`).
+SHADOW_MAP_PX = 2048
 
 # Arm position servos, per joint [N m / rad] (damping kv = kp / 10), after MuJoCo Menagerie.
 ARM_KP = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
@@ -332,6 +337,7 @@ def build_spec(scene: Scene, robot: RobotModel, sleep: bool = True) -> mujoco.Mj
         opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 960
     spec.visual.map.znear, spec.visual.map.zfar = 0.01, 50.0
+    spec.visual.quality.shadowsize = SHADOW_MAP_PX
     _add_static_world(spec, scene)
     _add_robot(spec, robot)
     for obj in scene.objects:
