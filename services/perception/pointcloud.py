@@ -49,17 +49,30 @@ def organized_normals(points_cam: np.ndarray) -> np.ndarray:
 
     Central differences over the organized cloud; pixels without two valid neighbours
     get a zero normal.
+
+    The arithmetic is `np.cross` of the x and y differences, divided by its
+    `np.linalg.norm`, negated where it faces away from the camera, operation for operation
+    (the same values to the bit; `tests/perception/test_pointcloud.py`), but on one
+    contiguous image per component instead of interleaved xyz triples: about 3x faster.
     """
-    dx = np.zeros_like(points_cam)
-    dy = np.zeros_like(points_cam)
-    dx[:, 1:-1] = points_cam[:, 2:] - points_cam[:, :-2]
-    dy[1:-1, :] = points_cam[2:, :] - points_cam[:-2, :]
-    n = np.cross(dx, dy)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-12)
-    facing = np.sum(n * points_cam, axis=-1) > 0  # normal points away from the camera
-    n[facing] *= -1.0
-    return n
+    h, w, _ = points_cam.shape
+    p = np.ascontiguousarray(np.moveaxis(points_cam, -1, 0))  # (3, H, W)
+    dx = np.zeros_like(p)
+    dy = np.zeros_like(p)
+    np.subtract(p[:, :, 2:], p[:, :, :-2], out=dx[:, :, 1:-1])
+    np.subtract(p[:, 2:, :], p[:, :-2, :], out=dy[:, 1:-1, :])
+    n = np.empty_like(p)
+    tmp = np.empty((h, w), p.dtype)
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # n_i = dx_j dy_k - dx_k dy_j
+        np.multiply(dx[j], dy[k], out=n[i])
+        n[i] -= np.multiply(dx[k], dy[j], out=tmp)
+    squares = n * n
+    norm = np.sqrt(squares[0] + squares[1] + squares[2])
+    unit = np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-12)
+    along = np.multiply(unit, p, out=squares)
+    facing = (along[0] + along[1] + along[2]) > 0  # normal points away from the camera
+    np.negative(unit, out=unit, where=facing)
+    return np.ascontiguousarray(np.moveaxis(unit, 0, -1))
 
 
 def _erode(mask: np.ndarray, px: int) -> np.ndarray:

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from protocol.errors import InvalidRequest
-from services.perception.pointcloud import CloudConfig, backproject, object_clouds
+from services.perception.pointcloud import (
+    CloudConfig,
+    backproject,
+    object_clouds,
+    organized_normals,
+)
 
 K = np.array([[500.0, 0.0, 31.5], [0.0, 500.0, 23.5], [0.0, 0.0, 1.0]])
 
@@ -25,6 +30,37 @@ def test_backprojection_inverts_the_pinhole_model():
     pts = backproject(depth, K)
     assert pts[23, 31] == pytest.approx([-0.5 * 2 / 500, -0.5 * 2 / 500, 2.0])
     assert pts[0, 0] == pytest.approx([-31.5 * 2 / 500, -23.5 * 2 / 500, 2.0])
+
+
+def normals_by_cross_product(points_cam: np.ndarray) -> np.ndarray:
+    """Reference: the normals as first written, with `np.cross` on interleaved xyz."""
+    dx = np.zeros_like(points_cam)
+    dy = np.zeros_like(points_cam)
+    dx[:, 1:-1] = points_cam[:, 2:] - points_cam[:, :-2]
+    dy[1:-1, :] = points_cam[2:, :] - points_cam[:-2, :]
+    n = np.cross(dx, dy)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-12)
+    n[np.sum(n * points_cam, axis=-1) > 0] *= -1.0
+    return n
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_normals_are_the_cross_product_to_the_bit(dtype):
+    """The per-component normals equal the np.cross formulation bit for bit (sign bits
+    too), on a depth image with holes and edges and on random points with zeros."""
+    rng = np.random.default_rng(3)
+    depth = np.full((48, 64), 1.0)
+    depth[10:30, 20:40] = 0.9 + 0.01 * rng.random((20, 20))  # a rough box top
+    depth[rng.random(depth.shape) < 0.1] = 0.0  # holes
+    clouds = [backproject(depth, K), rng.normal(size=(17, 23, 3))]
+    clouds[1][rng.random((17, 23)) < 0.3] = 0.0
+    for points in clouds:
+        points = points.astype(dtype)
+        got, want = organized_normals(points), normals_by_cross_product(points)
+        assert got.dtype == want.dtype and got.flags.c_contiguous
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+        assert np.count_nonzero(np.linalg.norm(got, axis=-1) > 0.5) > 0.5 * got[..., 0].size
 
 
 def test_box_top_becomes_a_world_cloud_with_upward_normals():
