@@ -4,6 +4,9 @@ Compares, on an in-process router over TCP loopback:
 
 * typed: `Bus.call` of the sim's observe endpoint returning an `Observation`
   (codec encode + Zenoh query/reply + decode and validation);
+* typed, not decoded: the same query as the typed call (its request, deadline attachment
+  and QoS, the serving bus's worker, decode and encode), with the reply's bytes kept
+  undecoded: typed minus this is the caller's decode and validation;
 * raw get: a Zenoh get whose queryable replies the same number of raw bytes;
 * raw get, fresh reply: the same, but the queryable replies a new copy of the bytes each
   time (what a service does: every reply is a new buffer);
@@ -69,6 +72,11 @@ def main() -> None:
         def typed() -> None:
             client.call("bench/typed", m.ObserveRequest(), m.Observation, 10.0)
 
+        request = codec.encode(m.ObserveRequest())
+
+        def typed_undecoded() -> None:
+            client._get("bench/typed", request, 10.0)
+
         def raw_get() -> None:
             for reply in client.session.get("bench/raw", timeout=10.0, **RELIABLE):
                 reply.ok.payload.to_bytes()
@@ -107,6 +115,7 @@ def main() -> None:
         results = {}
         for name, fn in [
             ("typed Bus.call", typed),
+            ("typed, no decode", typed_undecoded),
             ("raw zenoh get", raw_get),
             ("raw get, fresh", raw_get_fresh),
             ("raw zenoh put", raw_put),
