@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from protocol import messages as m
+from services.planner.segments import segments
 
 KIND_RGB: dict[str, tuple[int, int, int]] = {
     "below": (255, 80, 80),
@@ -25,12 +26,7 @@ PANEL_PX = 240  # width of the legend panel beside the image [px]
 
 
 def _centroids(labels: np.ndarray) -> dict[int, tuple[int, int]]:
-    out = {}
-    for oid in np.unique(labels):
-        if oid > 0:
-            vs, us = np.nonzero(labels == oid)
-            out[int(oid)] = (int(us.mean()), int(vs.mean()))
-    return out
+    return {seg.object_id: seg.centre() for seg in segments(labels)}
 
 
 def _hidden_node(
@@ -74,7 +70,8 @@ def draw_graph(
     out = np.ascontiguousarray(img.copy())
     where = _centroids(labels)
     hidden_at = _hidden_node(where, edges, target_id, w)
-    if target_id not in where:
+    target_hidden = target_id not in where
+    if target_hidden:
         where[target_id] = hidden_at
     on_path = set(itertools.pairwise(path))
     for e in sorted(edges, key=lambda e: (e.source, e.target) in on_path):
@@ -84,7 +81,7 @@ def draw_graph(
         cv2.arrowedLine(
             out, where[e.source], where[e.target], KIND_RGB[e.kind], thick, cv2.LINE_AA, 0, 0.04
         )
-    if target_id not in _centroids(labels):
+    if target_hidden:
         cv2.circle(out, hidden_at, 14, KIND_RGB["hidden_target"], 2, cv2.LINE_AA)
         cv2.putText(out, "T?", (hidden_at[0] - 11, hidden_at[1] + 5), cv2.FONT_HERSHEY_SIMPLEX,
                     0.5, (255, 255, 255), 1, cv2.LINE_AA)  # fmt: skip

@@ -9,6 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from services.planner.segments import segments
+
 
 def colour(object_id: int) -> tuple[int, int, int]:
     """The tint (RGB) of an object, the same in every picture."""
@@ -29,21 +31,21 @@ def annotate(
 
     The target is labelled ``T<id>``; the chosen object gets a thick white outline.
     """
-    out = rgb.astype(np.float32).copy()
-    ids = [int(i) for i in np.unique(labels) if i > 0]
-    for oid in ids:
-        mask = labels == oid
-        out[mask] = (1 - alpha) * out[mask] + alpha * np.array(colour(oid), np.float32)
+    out = rgb.astype(np.float32)  # a copy
+    found = segments(labels)
+    for seg in found:
+        box = out[seg.box]
+        tint = alpha * np.array(colour(seg.object_id), np.float32)
+        box[seg.mask] = (1 - alpha) * box[seg.mask] + tint
     img = np.ascontiguousarray(out.clip(0, 255).astype(np.uint8))
-    for oid in ids:
-        mask = (labels == oid).astype(np.uint8)
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    for seg in found:
+        oid = seg.object_id
         thick = 3 if oid == chosen_id else 1
         rgb_line = (255, 255, 255) if oid == chosen_id else colour(oid)
-        cv2.drawContours(img, contours, -1, rgb_line, thick)
-        vs, us = np.nonzero(mask)
+        cv2.drawContours(img, seg.contours(), -1, rgb_line, thick)
+        u, v = seg.centre()
         text = f"T{oid}" if oid == target_id else str(oid)
-        org = (int(us.mean()) - 8, int(vs.mean()) + 6)
+        org = (u - 8, v + 6)
         cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 4, cv2.LINE_AA)
         cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     if title:

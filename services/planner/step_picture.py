@@ -20,6 +20,7 @@ import numpy as np
 
 from protocol import messages as m
 from services.planner.overlay import colour
+from services.planner.segments import segments
 from services.planner.select_request import names
 
 DIRECT = "target"  # SelectReply.policy and StepRecord.policy when the executive picked the target
@@ -222,24 +223,24 @@ def draw_step(
     """The step picture: `rgb` (HxWx3 uint8) annotated from `labels` (HxW) and `view`, with a
     footer below it; returns (H + footer)xWx3 uint8."""
     w = labels.shape[1]
-    img = rgb.astype(np.float32).copy()
-    ids = [int(i) for i in np.unique(labels) if i > 0]
-    for oid in ids:
-        mask = labels == oid
-        if oid in view.in_bin:  # greyed out: desaturated and darkened
-            img[mask] = 0.45 * img[mask].mean(axis=1, keepdims=True) + 40
+    img = rgb.astype(np.float32)  # a copy
+    found = segments(labels)
+    for seg in found:
+        box, mask = img[seg.box], seg.mask
+        if seg.object_id in view.in_bin:  # greyed out: desaturated and darkened
+            box[mask] = 0.45 * box[mask].mean(axis=1, keepdims=True) + 40
         else:
-            img[mask] = (1 - alpha) * img[mask] + alpha * np.array(colour(oid), np.float32)
+            tint = alpha * np.array(colour(seg.object_id), np.float32)
+            box[mask] = (1 - alpha) * box[mask] + tint
     out = np.ascontiguousarray(img.clip(0, 255).astype(np.uint8))
-    for oid in ids:
-        mask = (labels == oid).astype(np.uint8)
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    for seg in found:
+        oid = seg.object_id
         rgb_line, thick = outline(oid, view)
-        cv2.drawContours(out, contours, -1, rgb_line, thick, cv2.LINE_AA)
-        vs, us = np.nonzero(mask)
+        cv2.drawContours(out, seg.contours(), -1, rgb_line, thick, cv2.LINE_AA)
+        u, v_mid = seg.centre()
         text = label_text(oid, view)
-        v = int(vs.min()) - 6 if oid == view.chosen_id else int(vs.mean()) + 6  # above: grasp
-        org = (int(us.mean()) - 5 * len(text), max(v, HEADER_PX + 16))
+        v = seg.top() - 6 if oid == view.chosen_id else v_mid + 6  # above: grasp
+        org = (u - 5 * len(text), max(v, HEADER_PX + 16))
         fg = IN_BIN_RGB if oid in view.in_bin else (255, 255, 255)
         _text(out, text, org, 0.6, fg)
     if view.grasp_px is not None:
