@@ -2,9 +2,10 @@
 
 Prints, per seed: success, picks, non-target drops, wall time; then the mean time per
 step and per service, and each service's resident memory after the first and after the
-last episode (the leak check: with `--seeds 100` the two should be within 10 %), with the
-services' memory every `--memory-every` episodes (growth that levels off is a
-cache filling; growth that goes on is a leak).
+last episode (with `--seeds 100` the two should be within 10 %), with the services' memory
+every `--memory-every` episodes, and the leak check (`leak_check`): growth that levels off
+is warm-up (a cache or the heap filling); growth that goes on over the second half of the
+episodes is a leak.
 Run: ``.venv/bin/python -m benchmarks.demo_episodes --seeds 5``.
 """
 
@@ -84,6 +85,47 @@ def print_memory(first: dict[str, float], last: dict[str, float], n: int) -> Non
     print(f"  {'cell total':<24}{sum(first.values()):8.0f} -> {sum(last.values()):8.0f}")
 
 
+LIMIT_PCT = 10.0  # the goal: after the last episode within this much of after the first
+STILL_GROWING_PCT = 2.0  # growth over the second half of the episodes that reads as a leak
+
+
+def leak_check(after: list[dict[str, float]]) -> list[str]:
+    """The leak check's lines from each episode's memory per service [MB] (`after[k]`:
+    after episode k + 1): which services end above `LIMIT_PCT` of their first figure, and
+    which still grew by more than `STILL_GROWING_PCT` from the middle episode to the last.
+    """
+    if len(after) < 2:
+        return ["leak check: needs 2 episodes or more"]
+    first, middle, last = after[0], after[(len(after) - 1) // 2], after[-1]
+
+    def growth(a: dict[str, float], name: str) -> float:
+        return 100.0 * (last[name] - a[name]) / max(a[name], 1e-9)
+
+    names = sorted(set(first) & set(middle) & set(last))
+    over = [n for n in names if growth(first, n) > LIMIT_PCT]
+    growing = [n for n in names if growth(middle, n) > STILL_GROWING_PCT]
+    k_mid = (len(after) - 1) // 2 + 1
+    top = max(names, key=lambda n: growth(middle, n), default="")
+    lines = [
+        f"leak check, episodes 1 -> {len(after)}: "
+        + (
+            f"above {LIMIT_PCT:g} %: "
+            + ", ".join(f"{n} ({growth(first, n):+.1f} %)" for n in over)
+            if over
+            else f"every service within {LIMIT_PCT:g} %"
+        ),
+        f"leak check, episodes {k_mid} -> {len(after)} (after the warm-up): "
+        + (
+            f"still growing by more than {STILL_GROWING_PCT:g} %: "
+            + ", ".join(f"{n} ({growth(middle, n):+.1f} %)" for n in growing)
+            if growing
+            else f"no service grew by more than {STILL_GROWING_PCT:g} %"
+            + (f" (most: {top} {growth(middle, top):+.1f} %)" if top else "")
+        ),
+    ]
+    return lines
+
+
 def main() -> None:
     sigterm_exits()  # a SIGTERM still stops the services this script starts
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -111,8 +153,7 @@ def main() -> None:
         Supervisor(manifest, router.endpoint, ns, log_dir=logs) as sup,
     ):
         sup.wait_ready(120.0)
-        first_memory: dict[str, float] = {}
-        memory: dict[str, float] = {}
+        after: list[dict[str, float]] = []  # each episode's memory per service [MB]
         with Bus.connect(router.endpoint, "bench") as bus:
             for seed in range(args.seeds):
                 r = bus.call(
@@ -124,7 +165,7 @@ def main() -> None:
                 )  # fmt: skip
                 results.append(r)
                 memory = resident_mb(sup.pids())
-                first_memory = first_memory or memory
+                after.append(memory)
                 print(
                     f"seed {seed}: {'success' if r.success else 'failure'} ({r.reason}), "
                     f"picks {r.picks}, drops {r.drops}, {r.total_s:.1f} s"
@@ -148,7 +189,10 @@ def main() -> None:
           f" service logs in {logs}")  # fmt: skip
     print("mean time per step and service: " + ", ".join(
         f"{k} {statistics.mean(v):.2f} s" for k, v in sorted(per_service.items())))  # fmt: skip
-    print_memory(first_memory, memory, len(results))
+    if after:
+        print_memory(after[0], after[-1], len(results))
+    for line in leak_check(after):
+        print(line)
 
 
 if __name__ == "__main__":
