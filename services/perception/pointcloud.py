@@ -44,6 +44,9 @@ def backproject(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
+NORMAL_ROWS = 32  # image rows per block of `organized_normals` (its scratch: ~0.5 MB arrays)
+
+
 def organized_normals(points_cam: np.ndarray) -> np.ndarray:
     """HxWx3 unit normals from the cross product of neighbouring points, facing the camera.
 
@@ -52,27 +55,44 @@ def organized_normals(points_cam: np.ndarray) -> np.ndarray:
 
     The arithmetic is `np.cross` of the x and y differences, divided by its
     `np.linalg.norm`, negated where it faces away from the camera, operation for operation
-    (the same values to the bit; `tests/perception/test_pointcloud.py`), but on one
-    contiguous image per component instead of interleaved xyz triples: about 3x faster.
+    (the same values to the bit; `tests/perception/test_pointcloud.py`). It runs on
+    `NORMAL_ROWS` rows at a time, one contiguous array per component: the scratch stays in
+    the cache and in the heap, where whole-image temporaries (some 50 MB) were fresh pages
+    faulted in at every request once the heap is given back (`services/common/heap.py`).
     """
     h, w, _ = points_cam.shape
-    p = np.ascontiguousarray(np.moveaxis(points_cam, -1, 0))  # (3, H, W)
+    out = np.empty((h, w, 3), points_cam.dtype)
+    for r0 in range(0, h, NORMAL_ROWS):
+        r1 = min(r0 + NORMAL_ROWS, h)
+        out[r0:r1] = _normals_of_rows(points_cam, r0, r1)
+    return out
+
+
+def _normals_of_rows(points_cam: np.ndarray, r0: int, r1: int) -> np.ndarray:
+    """`organized_normals` of rows r0 .. r1 - 1, (r1 - r0, W, 3)."""
+    h = points_cam.shape[0]
+    a = max(r0 - 1, 0)  # the block with its neighbour rows: (3, rows, W), one per component
+    ext = np.ascontiguousarray(np.moveaxis(points_cam[a : min(r1 + 1, h)], -1, 0))
+    p = ext[:, r0 - a : r1 - a]
     dx = np.zeros_like(p)
     dy = np.zeros_like(p)
     np.subtract(p[:, :, 2:], p[:, :, :-2], out=dx[:, :, 1:-1])
-    np.subtract(p[:, 2:, :], p[:, :-2, :], out=dy[:, 1:-1, :])
+    lo, hi = max(r0, 1), min(r1, h - 1)  # rows with a row above and below in the image
+    if hi > lo:
+        below, above = ext[:, lo + 1 - a : hi + 1 - a], ext[:, lo - 1 - a : hi - 1 - a]
+        np.subtract(below, above, out=dy[:, lo - r0 : hi - r0])
     n = np.empty_like(p)
-    tmp = np.empty((h, w), p.dtype)
+    tmp = np.empty(p.shape[1:], p.dtype)
     for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # n_i = dx_j dy_k - dx_k dy_j
         np.multiply(dx[j], dy[k], out=n[i])
         n[i] -= np.multiply(dx[k], dy[j], out=tmp)
-    squares = n * n
+    squares = np.multiply(n, n, out=dx)
     norm = np.sqrt(squares[0] + squares[1] + squares[2])
     unit = np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-12)
-    along = np.multiply(unit, p, out=squares)
+    along = np.multiply(unit, p, out=dy)
     facing = (along[0] + along[1] + along[2]) > 0  # normal points away from the camera
     np.negative(unit, out=unit, where=facing)
-    return np.ascontiguousarray(np.moveaxis(unit, 0, -1))
+    return np.moveaxis(unit, 0, -1)
 
 
 def _erode(mask: np.ndarray, px: int) -> np.ndarray:

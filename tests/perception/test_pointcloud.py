@@ -48,19 +48,23 @@ def normals_by_cross_product(points_cam: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_normals_are_the_cross_product_to_the_bit(dtype):
     """The per-component normals equal the np.cross formulation bit for bit (sign bits
-    too), on a depth image with holes and edges and on random points with zeros."""
+    too), on a depth image with holes and edges and on random points with zeros, of heights
+    that fill the row blocks exactly, partly, or not once."""
     rng = np.random.default_rng(3)
     depth = np.full((48, 64), 1.0)
     depth[10:30, 20:40] = 0.9 + 0.01 * rng.random((20, 20))  # a rough box top
     depth[rng.random(depth.shape) < 0.1] = 0.0  # holes
-    clouds = [backproject(depth, K), rng.normal(size=(17, 23, 3))]
-    clouds[1][rng.random((17, 23)) < 0.3] = 0.0
+    clouds = [backproject(depth, K)]  # 48 rows: a block of 32 and a partial one
+    for shape in [(17, 23, 3), (1, 5, 3), (2, 7, 3), (33, 9, 3), (64, 6, 3)]:
+        clouds.append(rng.normal(size=shape))
+        clouds[-1][rng.random(shape[:2]) < 0.3] = 0.0
     for points in clouds:
         points = points.astype(dtype)
         got, want = organized_normals(points), normals_by_cross_product(points)
         assert got.dtype == want.dtype and got.flags.c_contiguous
         assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
-        assert np.count_nonzero(np.linalg.norm(got, axis=-1) > 0.5) > 0.5 * got[..., 0].size
+    big = organized_normals(clouds[0].astype(dtype))
+    assert np.count_nonzero(np.linalg.norm(big, axis=-1) > 0.5) > 0.5 * big[..., 0].size
 
 
 def test_box_top_becomes_a_world_cloud_with_upward_normals():
