@@ -16,7 +16,8 @@ Compares, on an in-process router over TCP loopback:
 It also times one memcpy of the encoded bytes and the codec alone (`encode` into fresh
 bytes, as a publisher does; `encode_into` a reused buffer, as a serving bus replies), and
 ends with the ratios the performance goals are stated in: typed call / raw get, and codec
-encode + decode / memcpy (each encode).
+encode + decode / memcpy (each encode). The round trips run round robin, one of each
+variant per round, so that a change in the machine's load weighs on all of them alike.
 
 Run: ``make bench-bus`` or ``.venv/bin/python -m benchmarks.bus_roundtrip [--n 50]``.
 """
@@ -96,37 +97,37 @@ def main() -> None:
         decode_s = []
         memcpy_s = []
         scratch = bytearray(wire)
-        for _ in range(args.n):
+        reused = bytearray()
+        for _ in range(args.n):  # round robin, as the round trips below
             t0 = time.perf_counter()
             bytes(scratch)
             memcpy_s.append(time.perf_counter() - t0)
-        for _ in range(args.n):
             t0 = time.perf_counter()
             data = codec.encode(obs)
             t1 = time.perf_counter()
             codec.decode(data, m.Observation)
             encode_s.append(t1 - t0)
             decode_s.append(time.perf_counter() - t1)
-        reused = bytearray()
-        for _ in range(args.n):
             t0 = time.perf_counter()
             codec.encode_into(obs, reused)
             encode_into_s.append(time.perf_counter() - t0)
-        results = {}
-        for name, fn in [
+        variants = [
             ("typed Bus.call", typed),
             ("typed, no decode", typed_undecoded),
             ("raw zenoh get", raw_get),
             ("raw get, fresh", raw_get_fresh),
             ("raw zenoh put", raw_put),
-        ]:
+        ]
+        results: dict[str, list[float]] = {name: [] for name, _ in variants}
+        for _, fn in variants:
             fn()  # warm-up
-            samples = []
-            for _ in range(args.n):
+        # Round robin: one round trip of each variant per round, so that the machine's load
+        # drifting during the run weighs on every variant alike.
+        for _ in range(args.n):
+            for name, fn in variants:
                 t0 = time.perf_counter()
                 fn()
-                samples.append(time.perf_counter() - t0)
-            results[name] = samples
+                results[name].append(time.perf_counter() - t0)
         print(f"{'memcpy':16s} {stats(memcpy_s)}")
         print(f"{'codec encode':16s} {stats(encode_s)}")
         print(f"{'codec enc. into':16s} {stats(encode_into_s)}")
