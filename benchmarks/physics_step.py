@@ -16,16 +16,13 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from benchmarks.settled import settled_at_observe
 from services.robot.model import load_robot
-from services.sim.scene import load_scene
-from services.sim.simulator import OBSERVE_Q, Simulator
-
-SCENES = Path(__file__).resolve().parents[1] / "data" / "scenes"
+from services.sim.simulator import OBSERVE_Q
 STAGES = (
     ("step", "mjTIMER_STEP"),
     ("  position", "mjTIMER_POSITION"),
@@ -50,9 +47,7 @@ def main() -> None:
     robot = load_robot()
     print(f"load at start: {os.getloadavg()[0]:.2f}")
     for name in args.scenes:
-        sim = Simulator(load_scene(SCENES / f"{name}.json"), robot)
-        sim.reset(OBSERVE_Q)
-        sim.settle(0.5)
+        sim = settled_at_observe(name, robot)
         model, data = sim.model, sim.data
         for timer in data.timer:
             timer.duration, timer.number = 0.0, 0

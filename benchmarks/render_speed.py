@@ -20,18 +20,15 @@ import argparse
 import os
 import statistics
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from benchmarks.settled import settled_at_observe
 from services.robot.model import load_robot
 from services.sim.camera import Camera
-from services.sim.scene import load_scene
-from services.sim.simulator import OBSERVE_Q, Simulator
+from services.sim.simulator import Simulator
 from services.sim.world import CAMERA_NAME, HIDDEN_GROUP, object_body_name
-
-SCENES = Path(__file__).resolve().parents[1] / "data" / "scenes"
 
 
 class ThreePasses:
@@ -110,9 +107,7 @@ def main() -> None:
     robot = load_robot()
     print(f"load at start: {os.getloadavg()[0]:.2f}")
     for name in args.scenes:
-        sim = Simulator(load_scene(SCENES / f"{name}.json"), robot)
-        sim.reset(OBSERVE_Q)
-        sim.settle(0.5)
+        sim = settled_at_observe(name, robot)
         ids = [o.id for o in sim.scene.objects]
         camera, reference = Camera(sim.model, ids), ThreePasses(sim.model, ids, 640, 480)
         frame, (rgb, depth, seg) = camera.render(sim.data), reference.render(sim.data)
