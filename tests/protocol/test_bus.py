@@ -211,19 +211,22 @@ def test_health_answers_while_a_long_request_holds_the_only_worker(router):
     done = threading.Event()
 
     def slow(req: m.ResetRequest) -> m.EpisodeInfoRequest:
-        time.sleep(1.5)
-        done.set()
+        if req.scene == "slow":
+            time.sleep(1.5)
+            done.set()
         return m.EpisodeInfoRequest()
 
     def healthy(_req: m.HealthRequest) -> m.HealthReply:
         return m.HealthReply(service="echo", instance="1", version="0", uptime_s=0.0, detail={})
 
     try:
-        server.serve(KEY, m.ResetRequest, slow)
         server.serve(health, m.HealthRequest, healthy, control=True)
+        server.serve(KEY, m.ResetRequest, slow)
+        # KEY, declared last on the session, answers: health's route is known too.
+        _first_call(client, KEY, m.ResetRequest(scene="warm", seed=0))
         long_call = threading.Thread(
             target=client.call,
-            args=(KEY, m.ResetRequest(scene="a", seed=0), m.EpisodeInfoRequest, 5),
+            args=(KEY, m.ResetRequest(scene="slow", seed=0), m.EpisodeInfoRequest, 5),
         )
         long_call.start()
         time.sleep(0.3)  # the long request is running
@@ -255,6 +258,8 @@ def test_a_request_whose_deadline_passed_in_the_queue_is_not_started(router):
 
     try:
         server.serve(KEY, m.ResetRequest, handler)
+        _first_call(client, KEY, m.ResetRequest(scene="warm", seed=0))
+        del started[:], budgets[:]
         first = threading.Thread(
             target=client.call,
             args=(KEY, m.ResetRequest(scene="slow", seed=0), m.EpisodeInfoRequest, 5.0),
