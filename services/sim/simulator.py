@@ -52,6 +52,8 @@ HOLD_AFTER_MOTION_S = 0.3  # settle at the last waypoint before the gripper comm
 GRIPPER_TIMEOUT_S = 1.5
 GRIPPER_MIN_S = 0.15
 GRIPPER_STILL_M_S = 2e-3  # finger speed below which the gripper is done [m/s]
+GRIPPER_STILL_S = 0.05  # the fingers are done once this slow for this long [s]
+CHECK_PERIOD_S = 0.02  # arm contact force and the caller's deadline are checked this often [s]
 TRACKING_LIMIT_RAD = 0.15  # abort: the arm cannot follow the commanded trajectory
 BIN_STACK_HEIGHT_M = 0.40  # objects over the bin floor up to this height are in the bin [m]
 ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table, bin or itself [N]
@@ -410,6 +412,7 @@ class Simulator:
         diff = np.empty(7)
         reduce_max = np.maximum.reduce
         t0, err_max = data.time, 0.0
+        check_every = max(1, round(CHECK_PERIOD_S / dt))
         for i in range(len(t)):
             ctrl[:] = commands[i]
             step(model, data)
@@ -422,7 +425,7 @@ class Simulator:
                 return (
                     f"could not track: joint error {err:.3f} rad at t={data.time - t0:.2f} s"
                 ), err_max
-            if i % 10 == 9:
+            if i % check_every == check_every - 1:
                 if time.monotonic() > deadline:
                     ctrl[:] = self.arm_q()
                     return "stopped: the caller's deadline passed", err_max
@@ -439,6 +442,7 @@ class Simulator:
         self.data.ctrl[7:9] = FINGER_CLOSED_CTRL_M if close else FINGER_OPEN_CTRL_M
         dt = self.model.opt.timestep
         min_steps, max_steps = int(GRIPPER_MIN_S / dt), int(GRIPPER_TIMEOUT_S / dt)
+        still_steps = max(1, round(GRIPPER_STILL_S / dt))
         model, data, step = self.model, self.data, mujoco.mj_step
         qvel, fingers, speed = data.qvel, self._finger_dof, np.empty(len(self._finger_dof))
         still = 0
@@ -446,5 +450,5 @@ class Simulator:
             step(model, data)
             moving = np.maximum.reduce(np.abs(qvel[fingers], out=speed)) > GRIPPER_STILL_M_S
             still = 0 if moving else still + 1
-            if i >= min_steps and still >= 25:
+            if i >= min_steps and still >= still_steps:
                 break
