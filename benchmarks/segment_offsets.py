@@ -26,8 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     offsets: list[tuple[int, float, str]] = []  # (segments, offset [rad], reason)
     run = Simulator.execute
 
-    def recording(self: Simulator, segments):  # the simulator's own execute, measured
-        out = run(self, segments)
+    def recording(self: Simulator, segments, deadline=float("inf")):  # its own, measured
+        out = run(self, segments, deadline)
         offsets.append((len(segments), out.start_offset_max_rad, out.reason))
         return out
 
