@@ -43,9 +43,10 @@ from services.robot.model import RobotModel
 from services.sim.meshes import shape_parts
 from services.sim.scene import BoxShape, CylinderShape, ObjectSpec, Scene
 
-# 250 Hz physics (implicit-fast integration). At 500 Hz, physics was most of the
-# simulator's time; 250 Hz halves it, a behaviour change checked over the 40 scenes x 10
-# trials of RANDOM, DG-SELECT and ORACLE (README, "Results"; `results/2026-12-25-ts4`).
+# 250 Hz physics (implicit-fast integration). At 500 Hz, physics and its servo loop took
+# about half of the simulator's time in a demo episode (the rest mostly rendering); 250 Hz
+# halves that part. A behaviour change, checked over the 40 scenes x 10 trials of RANDOM,
+# DG-SELECT and ORACLE (README, "Results"; `results/2026-12-25-ts4`).
 TIMESTEP_S = 0.004
 CAMERA_NAME = "scene_camera"
 CAMERA_POS_M = (-0.25, 0.0, 0.90)
