@@ -7,11 +7,21 @@ Compares, on an in-process router over TCP loopback:
 * typed, not decoded: the same query as the typed call (its request, deadline attachment
   and QoS, the serving bus's worker, decode and encode), with the reply's bytes kept
   undecoded: typed minus this is the caller's decode and validation;
+* typed, bytes reply: the typed call with the bus's shared-memory payloads off
+  (`protocol.shm.MIN_BYTES` raised for the call): the serving bus hands Zenoh the encoded
+  bytes, which Zenoh then copies itself;
 * raw get: a Zenoh get whose queryable replies the same number of raw bytes;
 * raw get, fresh reply: the same, but the queryable replies a new copy of the bytes each
   time (what a service does: every reply is a new buffer);
 * raw put: a Zenoh put of the same bytes to a subscriber that answers with a 1-byte put
-  (ping-pong), i.e. the plain pub/sub transport cost.
+  (ping-pong), i.e. the plain pub/sub transport cost;
+* raw get, SHM reply: the raw get, answered with a Zenoh shared-memory buffer that the
+  queryable fills from the same bytes (`zenoh.shm`, one copy: the binding's buffers offer
+  no buffer protocol to encode into), as a serving bus answers a large reply
+  (`protocol.shm`);
+* raw get, SHM off: the raw get between sessions (and a router) with
+  ``transport/shared_memory/enabled`` false (Zenoh enables it by default, and the rows
+  above run with it enabled).
 
 It also times one memcpy of the encoded bytes and the codec alone (`encode` into fresh
 bytes, as a publisher does; `encode_into` a reused buffer, as a serving bus replies), and
@@ -29,9 +39,12 @@ import statistics
 import threading
 import time
 
-from protocol import codec
+import zenoh
+import zenoh.shm
+
+from protocol import codec, shm
 from protocol import messages as m
-from protocol.bus import RELIABLE, Bus
+from protocol.bus import RELIABLE, Bus, client_config, router_config
 from protocol.router import Router
 from tests.protocol.samples import observation
 
@@ -63,6 +76,23 @@ def main() -> None:
         q_fresh = server.session.declare_queryable(
             "bench/fresh", lambda q: q.reply("bench/fresh", bytes(source)), complete=True
         )
+        provider = zenoh.shm.ShmProvider.default_backend(8 * len(raw))
+        wait_for_free = zenoh.shm.BlockOn(zenoh.shm.GarbageCollect())
+
+        def reply_shm(query: zenoh.Query) -> None:
+            buffer = provider.alloc(len(raw), wait_for_free)
+            buffer[0 : len(raw)] = raw
+            query.reply("bench/shm", buffer)
+
+        q_shm = server.session.declare_queryable("bench/shm", reply_shm, complete=True)
+        no_shm = [router_config(f"tcp/127.0.0.1:{args.port + 1}")]
+        no_shm += [client_config(f"tcp/127.0.0.1:{args.port + 1}") for _ in range(2)]
+        for cfg in no_shm:
+            cfg.insert_json5("transport/shared_memory/enabled", "false")
+        plain_router, plain_server, plain_client = (zenoh.open(cfg) for cfg in no_shm)
+        q_plain = plain_server.declare_queryable(
+            "bench/plain", lambda q: q.reply("bench/plain", raw), complete=True
+        )
         ack = threading.Event()
         sub_ack = client.session.declare_subscriber("bench/ack", lambda _s: ack.set())
         sub_big = server.session.declare_subscriber(
@@ -78,12 +108,30 @@ def main() -> None:
         def typed_undecoded() -> None:
             client._get("bench/typed", request, 10.0)
 
+        def typed_bytes() -> None:
+            shm_min = shm.MIN_BYTES
+            shm.MIN_BYTES = 1 << 62  # no payload is that large: all go as bytes
+            try:
+                typed()
+            finally:
+                shm.MIN_BYTES = shm_min
+
         def raw_get() -> None:
             for reply in client.session.get("bench/raw", timeout=10.0, **RELIABLE):
                 reply.ok.payload.to_bytes()
 
         def raw_get_fresh() -> None:
             for reply in client.session.get("bench/fresh", timeout=10.0, **RELIABLE):
+                reply.ok.payload.to_bytes()
+
+        def raw_get_shm() -> None:
+            for reply in client.session.get("bench/shm", timeout=10.0, **RELIABLE):
+                if reply.ok.payload.as_shm() is None:
+                    raise RuntimeError("the SHM reply arrived as plain bytes")
+                bytes(reply.ok.payload.as_shm())
+
+        def raw_get_no_shm() -> None:
+            for reply in plain_client.get("bench/plain", timeout=10.0, **RELIABLE):
                 reply.ok.payload.to_bytes()
 
         def raw_put() -> None:
@@ -114,9 +162,12 @@ def main() -> None:
         variants = [
             ("typed Bus.call", typed),
             ("typed, no decode", typed_undecoded),
+            ("typed, bytes reply", typed_bytes),
             ("raw zenoh get", raw_get),
             ("raw get, fresh", raw_get_fresh),
             ("raw zenoh put", raw_put),
+            ("raw get, SHM reply", raw_get_shm),
+            ("raw get, SHM off", raw_get_no_shm),
         ]
         results: dict[str, list[float]] = {name: [] for name, _ in variants}
         for _, fn in variants:
@@ -128,21 +179,27 @@ def main() -> None:
                 t0 = time.perf_counter()
                 fn()
                 results[name].append(time.perf_counter() - t0)
-        print(f"{'memcpy':16s} {stats(memcpy_s)}")
-        print(f"{'codec encode':16s} {stats(encode_s)}")
-        print(f"{'codec enc. into':16s} {stats(encode_into_s)}")
-        print(f"{'codec decode':16s} {stats(decode_s)}")
+        print(f"{'memcpy':18s} {stats(memcpy_s)}")
+        print(f"{'codec encode':18s} {stats(encode_s)}")
+        print(f"{'codec enc. into':18s} {stats(encode_into_s)}")
+        print(f"{'codec decode':18s} {stats(decode_s)}")
         for name, samples in results.items():
-            print(f"{name:16s} {stats(samples)}")
+            print(f"{name:18s} {stats(samples)}")
         med = statistics.median
         typed, raw_get = med(results["typed Bus.call"]), med(results["raw zenoh get"])
         codec_s = med(encode_s) + med(decode_s)
         print(f"ratio typed Bus.call / raw zenoh get: {typed / raw_get:.2f}")
+        shm_get = med(results["raw get, SHM reply"])
+        print(f"ratio typed Bus.call / raw get, SHM reply: {typed / shm_get:.2f}")
+        typed_bytes_s = med(results["typed, bytes reply"])
+        print(f"ratio typed Bus.call / typed, bytes reply: {typed / typed_bytes_s:.2f}")
         print(f"ratio codec encode+decode / memcpy:   {codec_s / med(memcpy_s):.2f}")
         codec_into_s = med(encode_into_s) + med(decode_s)
         print(f"ratio codec encode_into+decode / memcpy: {codec_into_s / med(memcpy_s):.2f}")
-        for entity in (q_raw, q_fresh, sub_ack, sub_big):
+        for entity in (q_raw, q_fresh, q_shm, sub_ack, sub_big, q_plain):
             entity.undeclare()
+        for session in (plain_client, plain_server, plain_router):
+            session.close()
         client.close()
         server.close()
 
