@@ -7,9 +7,6 @@ Compares, on an in-process router over TCP loopback:
 * typed, not decoded: the same query as the typed call (its request, deadline attachment
   and QoS, the serving bus's worker, decode and encode), with the reply's bytes kept
   undecoded: typed minus this is the caller's decode and validation;
-* typed, bytes reply: the typed call with the bus's shared-memory payloads off
-  (`protocol.shm.MIN_BYTES` raised for the call): the serving bus hands Zenoh the encoded
-  bytes, which Zenoh then copies itself;
 * raw get: a Zenoh get whose queryable replies the same number of raw bytes;
 * raw get, fresh reply: the same, but the queryable replies a new copy of the bytes each
   time (what a service does: every reply is a new buffer);
@@ -17,8 +14,9 @@ Compares, on an in-process router over TCP loopback:
   (ping-pong), i.e. the plain pub/sub transport cost;
 * raw get, SHM reply: the raw get, answered with a Zenoh shared-memory buffer that the
   queryable fills from the same bytes (`zenoh.shm`, one copy: the binding's buffers offer
-  no buffer protocol to encode into), as a serving bus answers a large reply
-  (`protocol.shm`);
+  no buffer protocol to encode into). A bus replying this way was no faster than one
+  replying bytes (`results/bus_shm.txt`): Zenoh already moves a large payload between
+  sessions of one host through its own shared-memory pool;
 * raw get, SHM off: the raw get between sessions (and a router) with
   ``transport/shared_memory/enabled`` false (Zenoh enables it by default, and the rows
   above run with it enabled).
@@ -42,7 +40,7 @@ import time
 import zenoh
 import zenoh.shm
 
-from protocol import codec, shm
+from protocol import codec
 from protocol import messages as m
 from protocol.bus import RELIABLE, Bus, client_config, router_config
 from protocol.router import Router
@@ -108,14 +106,6 @@ def main() -> None:
         def typed_undecoded() -> None:
             client._get("bench/typed", request, 10.0)
 
-        def typed_bytes() -> None:
-            shm_min = shm.MIN_BYTES
-            shm.MIN_BYTES = 1 << 62  # no payload is that large: all go as bytes
-            try:
-                typed()
-            finally:
-                shm.MIN_BYTES = shm_min
-
         def raw_get() -> None:
             for reply in client.session.get("bench/raw", timeout=10.0, **RELIABLE):
                 reply.ok.payload.to_bytes()
@@ -162,7 +152,6 @@ def main() -> None:
         variants = [
             ("typed Bus.call", typed),
             ("typed, no decode", typed_undecoded),
-            ("typed, bytes reply", typed_bytes),
             ("raw zenoh get", raw_get),
             ("raw get, fresh", raw_get_fresh),
             ("raw zenoh put", raw_put),
@@ -191,8 +180,6 @@ def main() -> None:
         print(f"ratio typed Bus.call / raw zenoh get: {typed / raw_get:.2f}")
         shm_get = med(results["raw get, SHM reply"])
         print(f"ratio typed Bus.call / raw get, SHM reply: {typed / shm_get:.2f}")
-        typed_bytes_s = med(results["typed, bytes reply"])
-        print(f"ratio typed Bus.call / typed, bytes reply: {typed / typed_bytes_s:.2f}")
         print(f"ratio codec encode+decode / memcpy:   {codec_s / med(memcpy_s):.2f}")
         codec_into_s = med(encode_into_s) + med(decode_s)
         print(f"ratio codec encode_into+decode / memcpy: {codec_into_s / med(memcpy_s):.2f}")

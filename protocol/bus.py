@@ -25,10 +25,6 @@ compressed replies by adding `ACCEPT_ZSTD` to the attachment (``b"19.873 zstd"``
 serving bus compresses a reply's large arrays only for a query that asked, so a plain
 MessagePack client always gets plain arrays (`protocol.codec`, `COMPRESS_MIN_BYTES`).
 
-Shared memory: a request, reply or publication of at least `protocol.shm.MIN_BYTES`
-goes in a buffer of the process's Zenoh shared-memory pool (`protocol.shm`); a session on
-the same host reads it there, one on another host gets it over the network as before.
-
 Taps: `Bus.tapped` hands every call and publication one thread makes to a callback as an
 `Exchange` (the bytes as they went over the wire, with their times); the executive records
 episodes this way (`services.planner.recorder`).
@@ -48,7 +44,7 @@ from typing import Any, Literal, TypeVar
 
 import zenoh
 
-from protocol import codec, shm
+from protocol import codec
 from protocol.deadlines import deadline, handling
 from protocol.errors import (
     ERROR_CLASSES,
@@ -70,8 +66,7 @@ RELIABLE: dict[str, Any] = {"congestion_control": BLOCK, "priority": DATA}
 EPOCH = "epoch"  # the evidence key of the server's epoch in an error reply
 ROUTE_RETRY_S = 0.25  # a call to a key that lost its route asks again this often [s]
 # Each worker thread encodes its replies into one buffer it keeps: a large reply (an
-# observation) is then written into warm memory, and copied into shared memory
-# (`protocol.shm`) or by Zenoh before reply returns.
+# observation) is then written into warm memory; Zenoh copies it out before reply returns.
 _reply_buffer = threading.local()
 IN_FLIGHT_S = 1.0  # a query that ended unanswered after this long had reached a server [s]
 ACCEPT_ZSTD = "zstd"  # the attachment token of a caller that reads compressed arrays
@@ -325,7 +320,7 @@ class Bus:
             if buffer is None:
                 buffer = _reply_buffer.bytes = bytearray()
             codec.encode_into(reply, buffer, codec.COMPRESS_MIN_BYTES if compressed else None)
-            query.reply(served.key, shm.payload(buffer), attachment=self.epoch.encode())
+            query.reply(served.key, buffer, attachment=self.epoch.encode())
         except Exception as exc:  # the service must survive any request
             if not isinstance(exc, TorcError):
                 log.exception("handler for %s raised", served.key)
@@ -462,7 +457,7 @@ class Bus:
         terms = f"{timeout_s:.3f} {ACCEPT_ZSTD}" if self.compress else f"{timeout_s:.3f}"
         replies = self.session.get(
             key,
-            payload=shm.payload(payload),
+            payload=payload,
             attachment=terms.encode("ascii"),  # the budget [, zstd] (see the module doc)
             timeout=timeout_s,
             target=zenoh.QueryTarget.BEST_MATCHING,
@@ -514,7 +509,7 @@ class Bus:
 
     def publish_bytes(self, key: str, payload: bytes) -> None:
         """Publish already-encoded message bytes reliably on `key` (e.g. a replayed message)."""
-        self.session.put(key, shm.payload(payload), congestion_control=BLOCK, priority=DATA)
+        self.session.put(key, payload, congestion_control=BLOCK, priority=DATA)
 
     def subscribe(self, key: str, msg_type: type[Rep], callback: Callable[[Rep], None]) -> None:
         """Call `callback` with each decoded `msg_type` published on `key`.
