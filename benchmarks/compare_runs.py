@@ -3,20 +3,24 @@
 Each run's policies are relabelled `<policy>@<label>`; the summary tables (Wilson and
 scene-bootstrap intervals) and, per policy, the paired comparison of the runs on the
 (scene, trial) episodes both ran (same seeds, so the same initial states when the
-perturbation is the same) are printed as Markdown.
+perturbation is the same) are printed as Markdown. `--paired` keeps only the (scene,
+policy, trial) episodes both runs hold, so that a run stopped early is summarised against
+the same episodes of the other. A last table counts each policy's steps by outcome
+(picked, dropped on the way to the bin, missed, ...).
 
     .venv/bin/python -m benchmarks.compare_runs BEFORE_DIR AFTER_DIR \\
-        [--labels before,after] [--policies random,oracle]
+        [--labels before,after] [--policies random,oracle] [--paired]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections import Counter, defaultdict
 from pathlib import Path
 
 from services.bench.paired import COMPARISON_COLUMNS, compare, comparison_rows
-from services.bench.records import load_records
+from services.bench.records import EpisodeRecord, load_records
 from services.bench.stats import (
     COLUMNS,
     HARM_COLUMNS,
@@ -32,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", type=Path, nargs=2, help="two results folders (episodes.jsonl)")
     parser.add_argument("--labels", default="before,after", help="names of the two runs")
     parser.add_argument("--policies", default=None, help="only these (comma-separated)")
+    parser.add_argument("--paired", action="store_true", help="only the episodes both runs hold")
     args = parser.parse_args(argv)
     labels = args.labels.split(",")
     if len(labels) != 2:
@@ -45,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
             if wanted is None or r.policy in wanted
         ]
         runs.append(records)
+    if args.paired:
+        both = set.intersection(*({_episode(r) for r in records} for records in runs))
+        runs = [[r for r in records if _episode(r) in both] for records in runs]
     print(f"runs: {labels[0]} = {args.runs[0]} ({len(runs[0])} episodes), "
           f"{labels[1]} = {args.runs[1]} ({len(runs[1])} episodes)\n")  # fmt: skip
     summaries = summarize(runs[0] + runs[1])
@@ -58,8 +66,27 @@ def main(argv: list[str] | None = None) -> int:
                 [r for r in runs[0] if r.policy == f"{p}@{labels[0]}"])
         for p in policies
     ]  # fmt: skip
-    print(markdown(COMPARISON_COLUMNS, comparison_rows(comparisons)))
+    print(markdown(COMPARISON_COLUMNS, comparison_rows(comparisons)) + "\n")
+    print(step_outcomes(runs[0] + runs[1]))
     return 0
+
+
+def step_outcomes(records: list[EpisodeRecord]) -> str:
+    """A Markdown table of each policy's steps by outcome: count and share of its steps."""
+    counts: dict[str, Counter[str]] = defaultdict(Counter)
+    for r in records:
+        counts[r.policy].update(s.outcome for s in r.steps)
+    outcomes = sorted({o for c in counts.values() for o in c})
+    rows = []
+    for policy, c in counts.items():
+        n = sum(c.values())
+        rows.append([policy, str(n)] + [f"{c[o]} ({100 * c[o] / n:.1f}%)" for o in outcomes])
+    return markdown(["policy", "steps", *outcomes], rows)
+
+
+def _episode(record: EpisodeRecord) -> tuple[str, str, int]:
+    """(scene, policy without its run label, trial): the same episode in either run."""
+    return record.scene, record.policy.split("@")[0], record.trial
 
 
 if __name__ == "__main__":

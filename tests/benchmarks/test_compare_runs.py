@@ -1,0 +1,46 @@
+"""`benchmarks.compare_runs`: a stopped run against the same episodes of a full one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from benchmarks.compare_runs import main
+from services.bench.records import EpisodeRecord, StepTimes
+
+
+def _episode(scene: int, trial: int, outcomes: list[str]) -> EpisodeRecord:
+    steps = tuple(
+        StepTimes(step=k, policy="random", object_id=k + 1, outcome=o, service_s={}, step_s=1.0)
+        for k, o in enumerate(outcomes)
+    )
+    return EpisodeRecord(
+        scene=f"s{scene:02d}", policy="random", trial=trial, seed=trial, success=True,
+        reason="target_picked", detail="", picks=len(outcomes), drops=0, oracle_picks=None,
+        episode_s=1.0, steps=steps,
+    )  # fmt: skip
+
+
+def _write(folder: Path, records: list[EpisodeRecord]) -> Path:
+    folder.mkdir()
+    (folder / "episodes.jsonl").write_text("".join(r.to_json() + "\n" for r in records))
+    return folder
+
+
+def test_paired_keeps_the_episodes_both_runs_hold_and_counts_step_outcomes(tmp_path, capsys):
+    full = _write(
+        tmp_path / "full",
+        [_episode(s, t, ["picked", "picked_target"]) for s in range(2) for t in range(3)],
+    )
+    stopped = _write(
+        tmp_path / "stopped",
+        [_episode(0, 0, ["dropped", "picked_target"]), _episode(1, 0, ["picked_target"])],
+    )
+    assert main([str(full), str(stopped), "--labels", "a,b", "--paired"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"runs: a = {full} (2 episodes), b = {stopped} (2 episodes)")
+    assert "| policy | steps | dropped | picked | picked_target |" in out
+    assert "| random@a | 4 | 0 (0.0%) | 2 (50.0%) | 2 (50.0%) |" in out
+    assert "| random@b | 3 | 1 (33.3%) | 0 (0.0%) | 2 (66.7%) |" in out
+
+    assert main([str(full), str(stopped), "--labels", "a,b"]) == 0
+    assert "a = " + str(full) + " (6 episodes)" in capsys.readouterr().out
