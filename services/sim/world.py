@@ -43,11 +43,12 @@ from services.robot.model import RobotModel
 from services.sim.meshes import shape_parts
 from services.sim.scene import BoxShape, CylinderShape, ObjectSpec, Scene
 
-# 250 Hz physics (implicit-fast integration). At 500 Hz, physics and its servo loop took
-# about half of the simulator's time in a demo episode (the rest mostly rendering); 250 Hz
-# halves that part. A behaviour change, checked over the 40 scenes x 10 trials of RANDOM,
-# DG-SELECT and ORACLE (README, "Results"; `results/2026-12-25-ts4`).
-TIMESTEP_S = 0.004
+# 500 Hz physics (implicit-fast integration). 250 Hz would halve the physics' share of the
+# simulator's time, but the grip holds less: on the same 322 episodes of the 40 scenes,
+# held objects fell on the way to the bin in 9.7-13.0 % of steps instead of 7.4-9.1 %
+# (every policy), and RANDOM knocked objects off the table twice as often
+# (`results/2026-12-25-ts4/compare_2026-12-25-bench.md`).
+TIMESTEP_S = 0.002
 CAMERA_NAME = "scene_camera"
 CAMERA_POS_M = (-0.25, 0.0, 0.90)
 CAMERA_TARGET_M = (0.55, -0.22, 0.0)  # table and the whole bin in view
