@@ -265,27 +265,60 @@ def _drop_repeats(q: np.ndarray) -> np.ndarray:
     return q[moved]
 
 
-def polyline_distance(points: np.ndarray, polyline: np.ndarray, chunk: int = 256) -> np.ndarray:
+def polyline_distance(points: np.ndarray, polyline: np.ndarray, chunk: int = 512) -> np.ndarray:
     """Euclidean distance of each point to the polyline (its nearest segment).
+
+    Each point's distance is computed exactly only to the segments that can be its
+    nearest: a segment whose bounding ball lies farther from the point than the segment
+    with the nearest ball centre is skipped. The balls' distances come from one matrix
+    product, its rounding bounded by a slack; the distances kept are the same floats as
+    when every segment is computed (`_segment_distances` on each pair).
 
     Args:
         points: configurations [rad], (M, D).
         polyline: vertices [rad], (N, D), N >= 1.
-        chunk: points per batch (bounds memory to chunk x N x D).
+        chunk: points per batch of the ball distances (bounds memory to chunk x N).
 
     Returns:
         Distances [rad], (M,).
     """
-    a = polyline[:-1] if len(polyline) > 1 else polyline
-    d = np.diff(polyline, axis=0) if len(polyline) > 1 else np.zeros_like(polyline)
-    dd = np.maximum(np.einsum("nd,nd->n", d, d), 1e-300)
+    points = np.asarray(points, float)
+    polyline = np.asarray(polyline, float)
+    if len(polyline) == 1:
+        return np.sqrt(_segment_distances(points, polyline, np.zeros_like(polyline)))
+    a, d = polyline[:-1], np.diff(polyline, axis=0)
+    centre, radius = a + 0.5 * d, 0.5 * np.sqrt(np.einsum("nd,nd->n", d, d))
+    centre_sq = np.einsum("nd,nd->n", centre, centre)
     out = np.empty(len(points))
     for i in range(0, len(points), chunk):
-        p = points[i : i + chunk, None, :] - a[None]  # (m, n, D)
-        u = np.clip(np.einsum("mnd,nd->mn", p, d) / dd, 0.0, 1.0)
-        r = p - u[..., None] * d[None]
-        out[i : i + chunk] = np.sqrt(np.einsum("mnd,mnd->mn", r, r).min(axis=1))
+        p = points[i : i + chunk]
+        p_sq = np.einsum("md,md->m", p, p)
+        ball_sq = p @ centre.T  # squared distance of each point to each ball's centre:
+        ball_sq *= -2.0
+        ball_sq += p_sq[:, None]
+        ball_sq += centre_sq[None]
+        # whose rounding is far below `slack`, so a segment whose ball is farther than
+        # the point's distance to the segment of the nearest centre cannot be nearer.
+        slack = 1e-12 * (p_sq + centre_sq.max() + 1.0)
+        nearest = ball_sq.argmin(axis=1)
+        upper = np.sqrt(_segment_distances(p, a[nearest], d[nearest])) + 1e-9
+        reach = upper[:, None] + radius[None]
+        reach *= reach
+        reach += slack[:, None]
+        rows, segs = np.nonzero(ball_sq <= reach)  # row-major: each row's in order
+        sq = _segment_distances(p[rows], a[segs], d[segs])
+        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        out[i : i + chunk] = np.sqrt(np.minimum.reduceat(sq, starts))
     return out
+
+
+def _segment_distances(points: np.ndarray, a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Squared distance of each point (K, D) to its segment from a (K, D) along d (K, D)."""
+    dd = np.maximum(np.einsum("kd,kd->k", d, d), 1e-300)
+    p = points - a
+    u = np.clip(np.einsum("kd,kd->k", p, d) / dd, 0.0, 1.0)
+    r = p - u[:, None] * d
+    return np.einsum("kd,kd->k", r, r)
 
 
 def densify(q_rad: np.ndarray, max_step_rad: float) -> np.ndarray:

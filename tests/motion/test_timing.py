@@ -132,3 +132,35 @@ def test_bad_scale_is_config_error():
         TimingConfig(velocity_scale=1.5)
     with pytest.raises(ConfigError):
         TimingConfig(jerk_scale=0.0)
+
+
+def _every_segment_distance_reference(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Each point's distance to every segment, then the smallest: the computation that
+    `polyline_distance` prunes (as it was before the pruning)."""
+    a = polyline[:-1] if len(polyline) > 1 else polyline
+    d = np.diff(polyline, axis=0) if len(polyline) > 1 else np.zeros_like(polyline)
+    dd = np.maximum(np.einsum("nd,nd->n", d, d), 1e-300)
+    p = points[:, None, :] - a[None]
+    u = np.clip(np.einsum("mnd,nd->mn", p, d) / dd, 0.0, 1.0)
+    r = p - u[..., None] * d[None]
+    return np.sqrt(np.einsum("mnd,mnd->mn", r, r).min(axis=1))
+
+
+@pytest.mark.parametrize("spread", [1e-6, 1e-3, 0.1, 3.0])
+def test_pruned_polyline_distance_equals_every_segment_bit_for_bit(spread):
+    """Skipping the segments that cannot be nearest changes no distance, not even in the
+    last bit: for points on, near and far from polylines of 1 to 120 vertices, some
+    folding back on themselves, and across the chunk boundaries."""
+    rng = np.random.default_rng(int(spread * 1e6))
+    for _ in range(40):
+        n, m = int(rng.integers(1, 120)), int(rng.integers(1, 1500))
+        step = rng.normal(size=(n, 7)) * rng.uniform(0.001, 1.0)
+        polyline = np.cumsum(step, axis=0) + rng.uniform(-3.0, 3.0, 7)
+        if n > 3 and rng.random() < 0.3:  # back along itself
+            polyline = np.vstack([polyline, polyline[-2::-1]])
+        seg = rng.integers(0, len(polyline), m)
+        nxt = np.minimum(seg + 1, len(polyline) - 1)
+        on_path = polyline[seg] + rng.uniform(0, 1, (m, 1)) * (polyline[nxt] - polyline[seg])
+        points = on_path + rng.normal(size=(m, 7)) * spread
+        got = polyline_distance(points, polyline, chunk=int(rng.integers(1, 700)))
+        assert np.array_equal(got, _every_segment_distance_reference(points, polyline))
