@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -22,13 +21,14 @@ from protocol import keys as K
 from protocol import messages as m
 from protocol.bus import Bus
 from protocol.errors import InvalidRequest, NotFound, TorcError
+from services.console.pictures import PictureStore
 from services.launch.status import service_status
 from services.planner.labels_png import decode_labels
 from services.planner.policies.human import refusal
 
-# Step pictures kept in memory, the oldest going first: about 50 steps (8 episodes) of
+# Step pictures kept in files (`PictureStore`), the oldest going first: about 400 steps of
 # ~160 kB pictures; a step whose picture was dropped answers "not found".
-MAX_IMAGE_BYTES = 8 * 2**20
+MAX_IMAGE_BYTES = 64 * 2**20
 MAX_STEPS = 500  # step rows kept for the history table
 CALL_TIMEOUT_S = 5.0  # set_policy, pending and answer replies [s]
 EPISODE_TIMEOUT_S = 3600.0  # an episode started from the page, HUMAN steps included [s]
@@ -58,8 +58,7 @@ class Bridge:
         self._lock = threading.Lock()
         self._listeners: list[Listener] = []
         self._steps: list[dict[str, Any]] = []
-        self._images: OrderedDict[tuple[str, int], bytes] = OrderedDict()
-        self._image_bytes = 0  # the pictures' total size
+        self._images = PictureStore(MAX_IMAGE_BYTES)
         self._prompt: m.HumanPrompt | None = None
         self._labels: np.ndarray | None = None
         self._result: dict[str, Any] | None = None
@@ -95,12 +94,9 @@ class Bridge:
             "received_unix_s": time.time(),
         }
         closed = False
+        if event.snapshot_png:
+            self._images.put(key, event.snapshot_png)
         with self._lock:
-            if event.snapshot_png:
-                self._image_bytes += len(event.snapshot_png) - len(self._images.pop(key, b""))
-                self._images[key] = event.snapshot_png
-                while self._image_bytes > MAX_IMAGE_BYTES and len(self._images) > 1:
-                    self._image_bytes -= len(self._images.popitem(last=False)[1])
             self._steps.append(row)
             del self._steps[:-MAX_STEPS]
             p = self._prompt
@@ -167,8 +163,11 @@ class Bridge:
         return sorted(p.stem for p in self.scene_dir.glob("*.json"))
 
     def image(self, episode_id: str, step: int) -> bytes | None:
-        with self._lock:
-            return self._images.get((episode_id, step))
+        return self._images.get((episode_id, step))
+
+    def close(self) -> None:
+        """Remove the kept step pictures."""
+        self._images.close()
 
     def prompt_image(self, prompt_id: str) -> bytes | None:
         with self._lock:

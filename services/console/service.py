@@ -146,3 +146,5 @@ class ConsoleService(Service):
         if self.server is not None:
             self.server.stop()
             self.server = None
+        if self.bridge is not None:
+            self.bridge.close()
