@@ -67,7 +67,7 @@ def test_concurrent_puts_and_gets_keep_the_count_and_the_budget(tmp_path):
                 s.put((w, i), bytes([w]) * 100)
                 got = s.get((w, i))
                 assert got is None or got == bytes([w]) * 100
-        except BaseException as exc:  # noqa: BLE001 - handed to the main thread
+        except BaseException as exc:  # handed to the main thread
             errors.append(exc)
 
     threads = [threading.Thread(target=writer, args=(w,)) for w in range(4)]
