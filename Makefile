@@ -31,8 +31,8 @@ demo: setup
 	$(BIN)/torc demo
 
 lint: setup
-	$(BIN)/ruff check protocol services tests
-	$(BIN)/ruff format --check protocol services tests
+	$(BIN)/ruff check protocol services tests benchmarks
+	$(BIN)/ruff format --check protocol services tests benchmarks
 	$(BIN)/mypy
 
 # The console's browser tests drive Debian's chromium (Playwright cannot download one here).

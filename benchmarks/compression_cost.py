@@ -22,8 +22,10 @@ from typing import Any
 
 import msgpack
 
-from protocol import codec
-from protocol import messages  # noqa: F401  (registers every message type)
+from protocol import (
+    codec,
+    messages,  # noqa: F401  (registers every message type)
+)
 
 
 def best_ms(fn: Callable[[], Any], repeats: int) -> float:
@@ -60,10 +62,10 @@ def main() -> None:
         row = rows[name]
         row["plain_mb"].append(len(plain) / 1e6)
         row["packed_mb"].append(len(packed) / 1e6)
-        row["enc_plain"].append(best_ms(lambda: codec.encode(msg), args.repeats))
-        row["enc_packed"].append(best_ms(lambda: codec.encode(msg, z), args.repeats))
-        row["dec_plain"].append(best_ms(lambda: codec.decode(plain, cls), args.repeats))
-        row["dec_packed"].append(best_ms(lambda: codec.decode(packed, cls), args.repeats))
+        row["enc_plain"].append(best_ms(lambda msg=msg: codec.encode(msg), args.repeats))
+        row["enc_packed"].append(best_ms(lambda msg=msg: codec.encode(msg, z), args.repeats))
+        row["dec_plain"].append(best_ms(lambda b=plain, t=cls: codec.decode(b, t), args.repeats))
+        row["dec_packed"].append(best_ms(lambda b=packed, t=cls: codec.decode(b, t), args.repeats))
     if not rows:
         parser.error(f"no message in {args.dir} is {args.min_mb} MB or larger")
     print(f"{args.dir}: messages of {args.min_mb} MB or more, plain -> compressed")

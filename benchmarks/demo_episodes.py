@@ -109,8 +109,7 @@ def leak_check(after: list[dict[str, float]]) -> list[str]:
     lines = [
         f"leak check, episodes 1 -> {len(after)}: "
         + (
-            f"above {LIMIT_PCT:g} %: "
-            + ", ".join(f"{n} ({growth(first, n):+.1f} %)" for n in over)
+            f"above {LIMIT_PCT:g} %: " + ", ".join(f"{n} ({growth(first, n):+.1f} %)" for n in over)
             if over
             else f"every service within {LIMIT_PCT:g} %"
         ),

@@ -23,6 +23,7 @@ import numpy as np
 from benchmarks.settled import settled_at_observe
 from services.robot.model import load_robot
 from services.sim.simulator import OBSERVE_Q
+
 STAGES = (
     ("step", "mjTIMER_STEP"),
     ("  position", "mjTIMER_POSITION"),
