@@ -5,8 +5,10 @@ scene-bootstrap intervals) and, per policy, the paired comparison of the runs on
 (scene, trial) episodes both ran (same seeds, so the same initial states when the
 perturbation is the same) are printed as Markdown. `--paired` keeps only the (scene,
 policy, trial) episodes both runs hold, so that a run stopped early is summarised against
-the same episodes of the other. A last table counts each policy's steps by outcome
-(picked, dropped on the way to the bin, missed, ...).
+the same episodes of the other. A table counts each policy's steps by outcome (picked,
+dropped on the way to the bin, missed, ...), and a last line says how many of the episodes
+both runs hold went the same way (initial state, end, picks, drops, and each step's object
+and outcome): all of them for a change meant to keep episodes identical.
 
     .venv/bin/python -m benchmarks.compare_runs BEFORE_DIR AFTER_DIR \\
         [--labels before,after] [--policies random,oracle] [--paired]
@@ -67,8 +69,27 @@ def main(argv: list[str] | None = None) -> int:
         for p in policies
     ]  # fmt: skip
     print(markdown(COMPARISON_COLUMNS, comparison_rows(comparisons)) + "\n")
-    print(step_outcomes(runs[0] + runs[1]))
+    print(step_outcomes(runs[0] + runs[1]) + "\n")
+    print(same_episodes(runs[0], runs[1]))
     return 0
+
+
+def same_episodes(first: list[EpisodeRecord], second: list[EpisodeRecord]) -> str:
+    """How many of the episodes both runs hold went the same way, and the first that did not."""
+    by_episode = {_episode(r): r for r in first}
+    pairs = [(by_episode[_episode(r)], r) for r in second if _episode(r) in by_episode]
+    differ = sorted(_episode(b) for a, b in pairs if _course(a) != _course(b))
+    line = f"episodes that went the same way: {len(pairs) - len(differ)} of {len(pairs)}"
+    if differ:
+        more = f" and {len(differ) - 10} more" if len(differ) > 10 else ""
+        line += "; differing: " + ", ".join(f"{s}/{p}/t{t}" for s, p, t in differ[:10]) + more
+    return line
+
+
+def _course(record: EpisodeRecord) -> tuple:
+    """What an episode did, without its times: start, end, counts, each step's choice."""
+    steps = tuple((s.object_id, s.outcome) for s in record.steps)
+    return record.initial_state, record.reason, record.success, record.picks, record.drops, steps
 
 
 def step_outcomes(records: list[EpisodeRecord]) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from benchmarks.compare_runs import main
@@ -44,3 +45,20 @@ def test_paired_keeps_the_episodes_both_runs_hold_and_counts_step_outcomes(tmp_p
 
     assert main([str(full), str(stopped), "--labels", "a,b"]) == 0
     assert "a = " + str(full) + " (6 episodes)" in capsys.readouterr().out
+
+
+def test_the_last_line_counts_the_episodes_that_went_the_same_way(tmp_path, capsys):
+    """Same objects and outcomes, other times: the same; another outcome: named."""
+    before = _write(
+        tmp_path / "before",
+        [_episode(0, 0, ["picked", "picked_target"]), _episode(1, 0, ["picked_target"])],
+    )
+    slower = _episode(0, 0, ["picked", "picked_target"])
+    slower = dataclasses.replace(slower, episode_s=9.0)
+    after = _write(
+        tmp_path / "after",
+        [slower, _episode(1, 0, ["dropped", "picked_target"]), _episode(2, 0, ["picked"])],
+    )
+    assert main([str(before), str(after)]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last == "episodes that went the same way: 1 of 2; differing: s01/random/t0"
