@@ -3,11 +3,13 @@ budget, the oldest going first: the history stays long without the console's mem
 growing with it (a 640x480 step picture is about 160 kB).
 
 The folder is made under the system's temporary folder (``TMPDIR`` when set) and removed
-when the store is closed or collected.
+when the store is closed or collected. Its name carries the process id, so that a new store
+removes the folders of consoles that were killed before they could (`_remove_orphans`).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tempfile
@@ -16,6 +18,8 @@ import weakref
 from collections import OrderedDict
 from collections.abc import Hashable
 from pathlib import Path
+
+PREFIX = "torc-console-"
 
 
 class PictureStore:
@@ -30,7 +34,8 @@ class PictureStore:
         if max_bytes < 1:
             raise ValueError(f"max_bytes must be >= 1, got {max_bytes}")
         self.max_bytes = max_bytes
-        self.folder = Path(tempfile.mkdtemp(prefix="torc-console-", dir=root))
+        _remove_orphans(Path(root) if root is not None else Path(tempfile.gettempdir()))
+        self.folder = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-", dir=root))
         self._remove = weakref.finalize(self, shutil.rmtree, self.folder, True)
         self._lock = threading.Lock()
         self._files: OrderedDict[Hashable, tuple[Path, int]] = OrderedDict()
@@ -97,3 +102,21 @@ class PictureStore:
             self._files.clear()
             self._bytes = 0
         self._remove()
+
+
+def _remove_orphans(root: Path) -> None:
+    """Remove the picture folders in `root` whose console process no longer runs."""
+    for folder in root.glob(f"{PREFIX}*-*"):
+        pid = folder.name[len(PREFIX) :].split("-", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True

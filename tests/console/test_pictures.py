@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
 import threading
 
 import pytest
@@ -84,3 +86,22 @@ def test_concurrent_puts_and_gets_keep_the_count_and_the_budget(tmp_path):
 def test_budget_must_be_positive(tmp_path):
     with pytest.raises(ValueError, match="max_bytes"):
         PictureStore(0, root=tmp_path)
+
+
+def test_a_new_store_removes_the_folders_of_consoles_that_no_longer_run(tmp_path):
+    """A killed console leaves its folder; the next store removes it, not a live one's."""
+    proc = subprocess.Popen(["sleep", "30"])
+    try:
+        gone = tmp_path / f"torc-console-{2**22 + 7}-abc"  # above Linux's largest pid
+        alive = tmp_path / f"torc-console-{proc.pid}-def"
+        other = tmp_path / "torc-console-notapid-x"
+        for folder in (gone, alive, other):
+            folder.mkdir()
+            (folder / "1.png").write_bytes(b"x")
+        store = PictureStore(100, root=tmp_path)
+        assert not gone.exists() and alive.exists() and other.exists()
+        assert store.folder.name.startswith(f"torc-console-{os.getpid()}-")
+        store.close()
+    finally:
+        proc.kill()
+        proc.wait()
