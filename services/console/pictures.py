@@ -9,9 +9,9 @@ removes the folders of consoles that were killed before they could (`_remove_orp
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
-import sys
 import tempfile
 import threading
 import weakref
@@ -20,6 +20,8 @@ from collections.abc import Hashable
 from pathlib import Path
 
 PREFIX = "torc-console-"
+
+log = logging.getLogger("torc.console")
 
 
 class PictureStore:
@@ -65,7 +67,7 @@ class PictureStore:
         try:
             path.write_bytes(data)
         except OSError as exc:
-            print(f"[console] step picture not kept: {exc}", file=sys.stderr, flush=True)
+            log.warning("step picture not kept: %s", exc)
             path.unlink(missing_ok=True)
             return False
         gone: list[Path] = []

@@ -20,6 +20,7 @@ def store(tmp_path):
 
 
 def test_past_the_budget_the_oldest_pictures_go_and_their_files_with_them(store):
+    """Over the byte budget the oldest pictures are dropped, files and count included."""
     for i in range(5):
         assert store.put(("e1", i), bytes([i]) * 100)
     assert [store.get(("e1", i)) is not None for i in range(5)] == [False] * 3 + [True] * 2
@@ -29,6 +30,7 @@ def test_past_the_budget_the_oldest_pictures_go_and_their_files_with_them(store)
 
 
 def test_a_picture_larger_than_the_budget_is_still_kept_alone(store):
+    """The newest picture stays even when it alone is over the budget."""
     store.put("a", b"x" * 100)
     store.put("b", b"y" * 1000)
     assert store.get("a") is None and store.get("b") == b"y" * 1000
@@ -36,22 +38,26 @@ def test_a_picture_larger_than_the_budget_is_still_kept_alone(store):
 
 
 def test_putting_a_key_again_replaces_its_picture_and_its_size(store):
+    """A second put under one key replaces the picture, its file and its bytes."""
     store.put("a", b"1" * 100)
     store.put("a", b"2" * 50)
     assert store.get("a") == b"2" * 50
     assert store.total_bytes == 50 and len(list(store.folder.iterdir())) == 1
 
 
-def test_a_picture_that_cannot_be_written_is_refused_and_nothing_else_changes(store):
+def test_a_picture_that_cannot_be_written_is_refused_and_nothing_else_changes(store, caplog):
+    """A failed write returns False with a warning and leaves the count and bytes alone."""
     store.put("a", b"1" * 100)
     shutil.rmtree(store.folder)  # as if the temporary folder were cleaned under us
     assert store.put("b", b"2" * 100) is False
+    assert "step picture not kept" in caplog.text
     assert store.get("b") is None
     assert store.total_bytes == 100 and len(store) == 1
     assert store.get("a") is None  # its file went with the folder: "not found", no error
 
 
 def test_close_removes_the_folder_and_later_puts_are_refused(tmp_path):
+    """Closing removes the folder; later puts are refused and gets find nothing."""
     s = PictureStore(1000, root=tmp_path)
     s.put("a", b"1" * 10)
     s.close()
@@ -60,6 +66,7 @@ def test_close_removes_the_folder_and_later_puts_are_refused(tmp_path):
 
 
 def test_concurrent_puts_and_gets_keep_the_count_and_the_budget(tmp_path):
+    """Four threads putting and getting leave exactly the budget's worth of files."""
     s = PictureStore(10_000, root=tmp_path)
     errors: list[BaseException] = []
 
@@ -84,6 +91,7 @@ def test_concurrent_puts_and_gets_keep_the_count_and_the_budget(tmp_path):
 
 
 def test_budget_must_be_positive(tmp_path):
+    """A budget below one byte is a ValueError naming it."""
     with pytest.raises(ValueError, match="max_bytes"):
         PictureStore(0, root=tmp_path)
 
