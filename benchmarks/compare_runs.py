@@ -8,7 +8,8 @@ policy, trial) episodes both runs hold, so that a run stopped early is summarise
 the same episodes of the other. A table counts each policy's steps by outcome (picked,
 dropped on the way to the bin, missed, ...), and a last line says how many of the episodes
 both runs hold went the same way (initial state, end, picks, drops, and each step's object
-and outcome): all of them for a change meant to keep episodes identical.
+and outcome): all of them for a change meant to keep episodes identical, when both runs
+were made on the same CPU (a further line says when they were not).
 
     .venv/bin/python -m benchmarks.compare_runs BEFORE_DIR AFTER_DIR \\
         [--labels before,after] [--policies random,oracle] [--paired]
@@ -71,7 +72,18 @@ def main(argv: list[str] | None = None) -> int:
     print(markdown(COMPARISON_COLUMNS, comparison_rows(comparisons)) + "\n")
     print(step_outcomes(runs[0] + runs[1]) + "\n")
     print(same_episodes(runs[0], runs[1]))
+    machines = [_cpus(records) for records in runs]
+    if machines[0] != machines[1]:
+        print(
+            f"the runs were made on different CPUs ({labels[0]}: {machines[0]}; {labels[1]}: "
+            f"{machines[1]}): the same code and seed can go differently in a marginal step"
+        )
     return 0
+
+
+def _cpus(records: list[EpisodeRecord]) -> str:
+    """The CPUs a run's records name (`services.bench.machine`), or "not recorded"."""
+    return " + ".join(sorted({r.versions.get("cpu", "not recorded") for r in records}))
 
 
 def same_episodes(first: list[EpisodeRecord], second: list[EpisodeRecord]) -> str:

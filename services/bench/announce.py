@@ -30,6 +30,8 @@ class CellInfo:
         policies: the selection policies it serves.
         services: the service names of its manifest (its readiness: all of them alive).
         perception_flags: its perception's flags (the segmentation backend).
+        cpu: the host's `services.bench.machine.cpu_description` ("" from a cell that
+            predates it); its episodes' records name it.
     """
 
     host: str
@@ -39,6 +41,7 @@ class CellInfo:
     policies: tuple[str, ...]
     services: tuple[str, ...]
     perception_flags: tuple[str, ...] = ()
+    cpu: str = ""
 
     def to_detail(self) -> dict[str, str]:
         """The health reply's detail (strings only, as `HealthReply.detail` is)."""
@@ -50,6 +53,7 @@ class CellInfo:
             "policies": ",".join(self.policies),
             "services": ",".join(self.services),
             "perception_flags": json.dumps(list(self.perception_flags)),
+            "cpu": self.cpu,
         }
 
     @classmethod
@@ -77,6 +81,7 @@ class CellInfo:
                 policies=tuple(p for p in detail["policies"].split(",") if p),
                 services=tuple(s for s in detail["services"].split(",") if s),
                 perception_flags=tuple(seen),
+                cpu=detail.get("cpu", ""),
             )
         except (KeyError, ValueError) as exc:
             raise DecodeError(f"not a cell announcement: {exc}") from None

@@ -23,6 +23,7 @@ from protocol.errors import ConfigError, TorcError
 from services.bench.announce import CellInfo, scene_hashes
 from services.bench.cells import bench_manifest
 from services.bench.fingerprint import code_fingerprint
+from services.bench.machine import cpu_description
 from services.common.service import VERSION
 from services.console.launch import without
 from services.launch import flags
@@ -78,6 +79,7 @@ def announcement(
         policies=tuple(n.removeprefix("policy/") for n in names if n.startswith("policy/")),
         services=names,
         perception_flags=seen,
+        cpu=cpu_description(),
     )
 
 

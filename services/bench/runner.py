@@ -29,6 +29,7 @@ from protocol.errors import ConfigError, TorcError
 from services.bench.announce import CellInfo
 from services.bench.cells import CellPool, EpisodeJob, bench_manifest
 from services.bench.fingerprint import code_fingerprint, file_hash
+from services.bench.machine import cpu_description
 from services.bench.progress import Progress, hms
 from services.bench.records import (
     EpisodeRecord,
@@ -319,6 +320,7 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
             "torc": VERSION, "mujoco": mujoco.__version__, "git": _git_commit(), "code": code,
         }  # fmt: skip
         gen = {s.name: s.provenance.generator if s.provenance else "hand-built" for s in scenes}
+        local_cpu = cpu_description()
         t0 = time.monotonic()
         # HUMAN: one expert at one console answers the episodes one after another.
         human = K.HUMAN in plan.policies
@@ -366,8 +368,10 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
                     progress.episode(text, False, job.policy, error=True)
                     return False
                 progress.cells = len(pool.cells)
-                used[ns] = next((c.host for c in pool.cells if c.ns == ns), "")
-                v = {**versions, "generator": gen[job.scene]}
+                cell = next((c for c in pool.cells if c.ns == ns), None)
+                used[ns] = cell.host if cell else ""
+                cpu = cell.info.cpu if cell and cell.info else local_cpu  # a host's, or ours
+                v = {**versions, "generator": gen[job.scene], "cpu": cpu or "not announced"}
                 append_record(plan.jsonl, _record(job, result, oracle_picks[job.scene], v, ns))
                 what = "success" if result.success else f"failure ({result.reason})"
                 progress.episode(

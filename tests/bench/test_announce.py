@@ -11,16 +11,23 @@ from services.bench.runner import find_scenes
 INFO = CellInfo(
     host="gpu-1", code="abc", sim_flags=("--perturb-mm", "3.0"),
     scenes={"s1": "h1", "s2": "h2"}, policies=("random", "oracle"),
-    services=("sim", "planner", "policy/random", "policy/oracle"),
+    services=("sim", "planner", "policy/random", "policy/oracle"), cpu="AMD EPYC; x86_64; avx2",
 )  # fmt: skip
 RUN = {"code": "abc", "sim_flags": ("--perturb-mm", "3.0"), "scenes": {"s1": "h1"},
        "policies": ("random",)}  # fmt: skip
 
 
 def test_an_announcement_survives_the_health_reply_detail():
+    """Every field, the CPU included, comes back from the string-only health detail."""
     detail = INFO.to_detail()
     assert all(isinstance(v, str) for v in detail.values())
     assert CellInfo.from_detail(detail) == INFO
+
+
+def test_an_announcement_without_a_cpu_is_read_as_an_unknown_one():
+    """A cell that predates the CPU field is still a cell, its CPU "" (not announced)."""
+    detail = {k: v for k, v in INFO.to_detail().items() if k != "cpu"}
+    assert CellInfo.from_detail(detail).cpu == ""
 
 
 def test_a_matching_cell_is_used_and_each_difference_is_named():

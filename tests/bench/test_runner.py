@@ -14,6 +14,7 @@ import pytest
 
 from protocol.errors import ConfigError
 from services.bench.fingerprint import code_fingerprint, file_hash
+from services.bench.machine import cpu_description
 from services.bench.records import load_records
 from services.bench.runner import (
     BenchPlan,
@@ -152,6 +153,7 @@ def test_tiny_benchmark_writes_jsonl_and_report_and_resumes(tmp_path: Path):
         assert r.oracle_picks is not None and r.oracle_picks >= 2
         assert r.success or r.reason != "target_picked"
         assert r.versions["torc"] and r.versions["generator"] == GENERATOR_VERSION
+        assert r.versions["cpu"] == cpu_description()  # the pool's own cells: this host
     assert "oracle (reference bound)" in (out / "report.html").read_text()
     header = json.loads((out / "bench.json").read_text())
     assert header == {

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from services.bench.machine import cpu_description
 from services.bench.records import load_records
 from services.bench.runner import find_scenes
 from tests.security.netns import Link, netns_reason, start_in, stop, wait_for
@@ -94,6 +95,8 @@ def test_cells_of_two_hosts_share_one_benchmark(tmp_path: Path):
         records = load_records(out / "episodes.jsonl")
         assert sorted(r.trial for r in records) == [0, 1]
         assert {r.cell for r in records} == {"hosta-0", "hostb-0"}, [r.cell for r in records]
+        # Each host's cell announced its CPU (both "hosts" are this machine).
+        assert {r.versions["cpu"] for r in records} == {cpu_description()}
         assert "and 2 on " in (out / "report.html").read_text()
         # The second host goes away mid-episode: its job is run again on the first host.
         lost = tmp_path / "lost"

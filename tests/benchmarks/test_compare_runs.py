@@ -62,3 +62,19 @@ def test_the_last_line_counts_the_episodes_that_went_the_same_way(tmp_path, caps
     assert main([str(before), str(after)]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last == "episodes that went the same way: 1 of 2; differing: s01/random/t0"
+
+
+def test_runs_on_different_cpus_are_said_to_be_so(tmp_path, capsys):
+    """Records naming other CPUs get a last line that names both; the same CPU, none."""
+    here = dataclasses.replace(_episode(0, 0, ["picked_target"]), versions={"cpu": "A; x86_64"})
+    there = dataclasses.replace(here, versions={"cpu": "B; x86_64; avx512"})
+    a = _write(tmp_path / "a", [here])
+    b = _write(tmp_path / "b", [there])
+    same = _write(tmp_path / "same", [here])
+    assert main([str(a), str(b), "--labels", "x,y"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith(
+        "the runs were made on different CPUs (x: A; x86_64; y: B; x86_64; avx512)"
+    )
+    assert main([str(a), str(same)]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("episodes that went")
