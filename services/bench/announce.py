@@ -31,7 +31,7 @@ class CellInfo:
         services: the service names of its manifest (its readiness: all of them alive).
         perception_flags: its perception's flags (the segmentation backend).
         cpu: the host's `services.bench.machine.cpu_description` ("" from a cell that
-            predates it); its episodes' records name it.
+            predates it); its episodes' records name it ("unknown" for "").
     """
 
     host: str

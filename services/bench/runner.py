@@ -370,8 +370,9 @@ def run_bench(plan: BenchPlan, manifest: Manifest, stop: threading.Event, log=pr
                 progress.cells = len(pool.cells)
                 cell = next((c for c in pool.cells if c.ns == ns), None)
                 used[ns] = cell.host if cell else ""
-                cpu = cell.info.cpu if cell and cell.info else local_cpu  # a host's, or ours
-                v = {**versions, "generator": gen[job.scene], "cpu": cpu or "not announced"}
+                # A host's cell names its CPU; the pool's own run here; one gone: unknown.
+                cpu = "" if cell is None else cell.info.cpu if cell.info else local_cpu
+                v = {**versions, "generator": gen[job.scene], "cpu": cpu or "unknown"}
                 append_record(plan.jsonl, _record(job, result, oracle_picks[job.scene], v, ns))
                 what = "success" if result.success else f"failure ({result.reason})"
                 progress.episode(
