@@ -9,6 +9,8 @@ A change that should not alter behaviour must print `same answers: N/N`. Request
 recorded order, so what a service remembers across requests (the grasp planner's memo of
 unmoved objects) is used as in an episode; with `--repeats` above 1 the later runs of a
 request also find that request's own work remembered, so time with the default 1.
+The simulator (`--service sim`) replays from the episode's recorded reset, in order; its
+physics is deterministic, so `--exact` compares arrays bit for bit (default: to 1e-9).
 
 Run: ``.venv/bin/python -m benchmarks.replay_requests out/requests/clutter_0000 --service grasp``.
 """
@@ -47,7 +49,11 @@ def _service(name: str, processes: int) -> Service:
         from services.perception.service import PerceptionService
 
         return PerceptionService()
-    raise SystemExit(f"replay supports grasp, motion and perception, not {name!r}")
+    if name == K.SIM:
+        from services.sim.service import SimConfig, SimService
+
+        return SimService(SimConfig())
+    raise SystemExit(f"replay supports grasp, motion, perception and sim, not {name!r}")
 
 
 def _strip(value: Any, ignored: frozenset[str] = TIMING_FIELDS) -> Any:
@@ -59,8 +65,9 @@ def _strip(value: Any, ignored: frozenset[str] = TIMING_FIELDS) -> Any:
     return value
 
 
-def _differences(old: Any, new: Any, path: str = "") -> list[str]:
-    """Paths where two decoded wire values differ (arrays compared to 1e-9)."""
+def _differences(old: Any, new: Any, path: str = "", atol: float = 1e-9) -> list[str]:
+    """Paths where two decoded wire values differ (arrays compared to `atol`; 0: bit for
+    bit)."""
     if isinstance(old, dict) and isinstance(new, dict):
         if set(old) != set(new):
             return [f"{path}: keys {sorted(set(old) ^ set(new))}"]
@@ -68,23 +75,26 @@ def _differences(old: Any, new: Any, path: str = "") -> list[str]:
         if {"dtype", "shape", "data"} <= set(old):
             a = np.frombuffer(old["data"], old["dtype"]) if old["data"] else np.zeros(0)
             b = np.frombuffer(new["data"], new["dtype"]) if new["data"] else np.zeros(0)
-            same = old["shape"] == new["shape"] and np.allclose(a, b, rtol=0, atol=1e-9)
+            if atol == 0.0:
+                same = old["shape"] == new["shape"] and old["data"] == new["data"]
+            else:
+                same = old["shape"] == new["shape"] and np.allclose(a, b, rtol=0, atol=atol)
             return [] if same else [f"{path}: array differs"]
         for k in old:
-            out += _differences(old[k], new[k], f"{path}.{k}")
+            out += _differences(old[k], new[k], f"{path}.{k}", atol)
         return out
     if isinstance(old, list) and isinstance(new, list):
         if len(old) != len(new):
             return [f"{path}: {len(old)} vs {len(new)} items"]
         pairs = enumerate(zip(old, new, strict=True))
-        return [d for i, (a, b) in pairs for d in _differences(a, b, f"{path}[{i}]")]
+        return [d for i, (a, b) in pairs for d in _differences(a, b, f"{path}[{i}]", atol)]
     return [] if old == new else [f"{path}: {old!r} -> {new!r}"[:200]]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dir", type=Path, help="directory written by profile_episode --record")
-    parser.add_argument("--service", default=K.GRASP, help="grasp, motion or perception")
+    parser.add_argument("--service", default=K.GRASP, help="grasp, motion, perception or sim")
     parser.add_argument(
         "--repeats",
         type=int,
@@ -103,6 +113,12 @@ def main() -> None:
         "--processes", type=int, default=1, help="grasp: planning worker processes (default 1)"
     )
     parser.add_argument("--profile", type=int, metavar="N", help="cProfile the calls, print top N")
+    parser.add_argument(
+        "--exact",
+        action="store_true",
+        help="compare arrays bit for bit instead of to 1e-9 (the simulator's physics is "
+        "deterministic: a change meant to keep it must give the same bytes)",
+    )
     args = parser.parse_args()
     ignored = TIMING_FIELDS | frozenset(args.ignore)
     profiler = cProfile.Profile() if args.profile else None
@@ -132,7 +148,7 @@ def main() -> None:
         )
         old = _strip(old_wire, ignored)
         new = _strip(msgpack.unpackb(codec.encode(reply), strict_map_key=False), ignored)
-        diffs = _differences(old, new)
+        diffs = _differences(old, new, atol=0.0 if args.exact else 1e-9)
         same += not diffs
         if diffs:
             print(f"{path.stem}: {len(diffs)} differences, first: {diffs[0]}")

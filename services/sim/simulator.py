@@ -53,7 +53,7 @@ GRIPPER_TIMEOUT_S = 1.5
 GRIPPER_MIN_S = 0.15
 GRIPPER_STILL_M_S = 2e-3  # finger speed below which the gripper is done [m/s]
 GRIPPER_STILL_S = 0.05  # the fingers are done once this slow for this long [s]
-CHECK_PERIOD_S = 0.02  # arm contact force and the caller's deadline are checked this often [s]
+CHECK_PERIOD_S = 0.02  # arm contact force and the deadline checked this often; tracking batches [s]
 TRACKING_LIMIT_RAD = 0.15  # abort: the arm cannot follow the commanded trajectory
 BIN_STACK_HEIGHT_M = 0.40  # objects over the bin floor up to this height are in the bin [m]
 ARM_CONTACT_LIMIT_N = 60.0  # abort: the robot pushes this hard on the table, bin or itself [N]
@@ -187,6 +187,11 @@ class Simulator:
         self._geom_static = m.geom_bodyid == 0  # (ngeom,) on the world body
         if m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
             raise ValueError("the arm's contact force check reads elliptic-cone contacts")
+        first_q = int(self._arm_qpos[0])
+        if not np.array_equal(self._arm_qpos, np.arange(first_q, first_q + 7)):
+            raise ValueError("the arm's joints must be consecutive in qpos")
+        self._arm_view = self.data.qpos[first_q : first_q + 7]  # a view: measured joints
+        self._chunk_start = mujoco.MjData(m)  # `_track`'s copy of the state at a chunk start
         self.reset()
 
     def _jid(self, name: str) -> int:
@@ -400,32 +405,44 @@ class Simulator:
         The servo target leads the spline by (kv / kp) * its derivative, which cancels the
         servo's damping lag: the arm sees a PD law with velocity feedforward, like the real
         Panda's joint impedance controller.
+
+        The tracking error is checked after every physics step, as a batch over each
+        `CHECK_PERIOD_S` chunk of steps: the chunk's start state is kept (`mj_copyData`),
+        and when a step in it went over `TRACKING_LIMIT_RAD` the chunk is run again from
+        there up to that step, so the arm stops at exactly the step the limit was first
+        passed. The arm's contact force and the deadline are checked at chunk ends.
         """
         duration = float(spline.x[-1])
         t = np.minimum(np.arange(1, int(np.ceil(duration / dt - 1e-9)) + 1) * dt, duration)
         targets = spline(t)
         commands = targets + spline(t, 1) * self._lead_s
-        # Per physics step: views into MjData made once, ufuncs into one scratch array,
-        # the same arithmetic as max(|target - measured|) with fewer temporaries.
         model, data, step = self.model, self.data, mujoco.mj_step
-        ctrl, qpos, arm = data.ctrl[:7], data.qpos, self._arm_qpos
-        diff = np.empty(7)
-        reduce_max = np.maximum.reduce
+        ctrl, arm, start_state = data.ctrl[:7], self._arm_view, self._chunk_start
+        measured = np.empty_like(targets)  # arm joints after each step [rad]
         t0, err_max = data.time, 0.0
         check_every = max(1, round(CHECK_PERIOD_S / dt))
-        for i in range(len(t)):
-            ctrl[:] = commands[i]
-            step(model, data)
-            np.subtract(targets[i], qpos[arm], out=diff)
-            err = float(reduce_max(np.abs(diff, out=diff)))
-            if err > err_max:
-                err_max = err
-            if err > TRACKING_LIMIT_RAD:
+        for first in range(0, len(t), check_every):
+            end = min(first + check_every, len(t))
+            mujoco.mj_copyData(start_state, model, data)
+            for i in range(first, end):
+                ctrl[:] = commands[i]
+                step(model, data)
+                measured[i] = arm
+            errors = np.abs(targets[first:end] - measured[first:end]).max(axis=1)
+            over = np.flatnonzero(errors > TRACKING_LIMIT_RAD)
+            if over.size:
+                last = first + int(over[0])
+                mujoco.mj_copyData(data, model, start_state)
+                for i in range(first, last + 1):
+                    ctrl[:] = commands[i]
+                    step(model, data)
+                err = float(errors[over[0]])
                 ctrl[:] = self.arm_q()  # stop where it is, like a reflex
                 return (
                     f"could not track: joint error {err:.3f} rad at t={data.time - t0:.2f} s"
-                ), err_max
-            if i % check_every == check_every - 1:
+                ), max(err_max, err)
+            err_max = max(err_max, float(errors.max()))
+            if end - first == check_every:
                 if time.monotonic() > deadline:
                     ctrl[:] = self.arm_q()
                     return "stopped: the caller's deadline passed", err_max

@@ -5,15 +5,27 @@ from __future__ import annotations
 
 import time
 
+import mujoco
 import numpy as np
 import pytest
 
 from protocol.errors import TrajectoryRejected
 from services.motion.timing import TimingConfig, time_parameterize
 from services.robot.model import load_robot
-from services.robot.trajectory import MAX_REQUEST_S, MAX_SAMPLES, MAX_SEGMENT_S, MAX_SEGMENTS
+from services.robot.trajectory import (
+    MAX_REQUEST_S,
+    MAX_SAMPLES,
+    MAX_SEGMENT_S,
+    MAX_SEGMENTS,
+    check_trajectory,
+)
 from services.sim.scene import BinSpec, BoxShape, ObjectSpec, Pose, Scene, TableSpec, TargetSpec
-from services.sim.simulator import START_TOLERANCE_RAD, Simulator, TrajectorySegment
+from services.sim.simulator import (
+    START_TOLERANCE_RAD,
+    TRACKING_LIMIT_RAD,
+    Simulator,
+    TrajectorySegment,
+)
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +33,7 @@ def robot():
     return load_robot()
 
 
-@pytest.fixture
-def sim(robot) -> Simulator:
+def _one_box_sim(robot) -> Simulator:
     box = ObjectSpec(
         1, "box", BoxShape((0.05, 0.05, 0.10)), Pose((0.6, 0.3, 0.0)), 0.25, 0.8, (1, 0, 0, 1)
     )
@@ -30,6 +41,11 @@ def sim(robot) -> Simulator:
     sim = Simulator(scene, robot)
     sim.settle(0.2)
     return sim
+
+
+@pytest.fixture
+def sim(robot) -> Simulator:
+    return _one_box_sim(robot)
 
 
 def _timed(robot, q_from, q_to, **scales) -> TrajectorySegment:
@@ -129,3 +145,53 @@ def test_execution_stops_where_it_is_once_the_callers_deadline_passes(robot, sim
     assert out.reason == "segment 0: stopped: the caller's deadline passed"
     assert sim.data.time - t0 <= 10 * sim.model.opt.timestep + 1e-9
     assert np.max(np.abs(out.final_q_rad - q0)) < 0.01
+
+
+def _track_checked_every_step(sim: Simulator, seg: TrajectorySegment) -> tuple[int | None, float]:
+    """Test double of `Simulator._track` without its batches: the tracking error checked
+    after every single physics step. Returns (index of the step over the limit or None,
+    largest error up to there)."""
+    spline = check_trajectory(seg.times_s, seg.q_rad, sim.arm_q(), sim._limits, START_TOLERANCE_RAD)
+    dt = sim.model.opt.timestep
+    duration = float(spline.x[-1])
+    t = np.minimum(np.arange(1, int(np.ceil(duration / dt - 1e-9)) + 1) * dt, duration)
+    targets = spline(t)
+    commands = targets + spline(t, 1) * sim._lead_s
+    err_max = 0.0
+    for i in range(len(t)):
+        sim.data.ctrl[:7] = commands[i]
+        mujoco.mj_step(sim.model, sim.data)
+        err = float(np.max(np.abs(targets[i] - sim.arm_q())))
+        err_max = max(err_max, err)
+        if err > TRACKING_LIMIT_RAD:
+            return i, err_max
+    return None, err_max
+
+
+def _weak_base_joint(sim: Simulator) -> Simulator:
+    """The base joint's servo 1000x softer (the same lead): the arm lags far behind a move."""
+    sim.model.actuator_gainprm[0, 0] *= 0.001
+    sim.model.actuator_biasprm[0, 1:3] *= 0.001
+    return sim
+
+
+@pytest.mark.parametrize("weak", [False, True], ids=["tracked", "lagging"])
+def test_the_batched_tracking_check_stops_where_a_check_after_every_step_stops(robot, weak):
+    """`_track` checks the tracking error over chunks of steps and, when one went over the
+    limit, runs the chunk again up to that step: the arm ends in the very state (bit for
+    bit), at the same time and with the same error as when every step is checked."""
+    batched, stepwise = _one_box_sim(robot), _one_box_sim(robot)
+    if weak:
+        _weak_base_joint(batched), _weak_base_joint(stepwise)
+    q0 = batched.arm_q()
+    seg = _timed(robot, q0, q0 + np.array([0.8, -0.2, 0.3, 0.3, -0.4, 0.2, 0.5]))
+    spline = check_trajectory(seg.times_s, seg.q_rad, q0, batched._limits, START_TOLERANCE_RAD)
+    reason, err = batched._track(spline, batched.model.opt.timestep, float("inf"))
+    stop, err_stepwise = _track_checked_every_step(stepwise, seg)
+    assert (stop is not None) == weak and bool(reason) == weak, reason
+    if weak:
+        assert reason.startswith(f"could not track: joint error {err_stepwise:.3f} rad")
+        assert stop % 10 != 9  # the limit is passed inside a chunk, not at its end
+    assert np.array_equal(batched.data.qpos, stepwise.data.qpos)
+    assert np.array_equal(batched.data.qvel, stepwise.data.qvel)
+    assert batched.data.time == stepwise.data.time and err == err_stepwise
