@@ -419,23 +419,24 @@ class Simulator:
         model, data, step = self.model, self.data, mujoco.mj_step
         ctrl, arm, start_state = data.ctrl[:7], self._arm_view, self._chunk_start
         measured = np.empty_like(targets)  # arm joints after each step [rad]
+
+        def servo(first: int, end: int) -> None:  # physics steps first .. end - 1
+            for i in range(first, end):
+                ctrl[:] = commands[i]
+                step(model, data)
+                measured[i] = arm
+
         t0, err_max = data.time, 0.0
         check_every = max(1, round(CHECK_PERIOD_S / dt))
         for first in range(0, len(t), check_every):
             end = min(first + check_every, len(t))
             mujoco.mj_copyData(start_state, model, data)
-            for i in range(first, end):
-                ctrl[:] = commands[i]
-                step(model, data)
-                measured[i] = arm
+            servo(first, end)
             errors = np.abs(targets[first:end] - measured[first:end]).max(axis=1)
             over = np.flatnonzero(errors > TRACKING_LIMIT_RAD)
             if over.size:
-                last = first + int(over[0])
                 mujoco.mj_copyData(data, model, start_state)
-                for i in range(first, last + 1):
-                    ctrl[:] = commands[i]
-                    step(model, data)
+                servo(first, first + int(over[0]) + 1)
                 err = float(errors[over[0]])
                 ctrl[:] = self.arm_q()  # stop where it is, like a reflex
                 return (
