@@ -29,6 +29,12 @@ BACKOFF_MAX_S = 10.0  # restart delay cap [s]
 BACKOFF_RESET_S = 30.0  # uptime after which the delay starts again from the first [s]
 POLL_S = 0.1  # monitor and readiness poll period [s]
 LOG_TAIL_LINES = 20
+# Every service does its linear algebra in one thread unless the launcher's environment
+# says otherwise: the services and cells already keep every core busy, and OpenBLAS's idle
+# workers spin. In the grasp service they burned 0.23 s of CPU per demo step beside 0.24 s
+# of work, and a 2-cell `torc bench` ran 1.05-1.18x faster without them, its episodes the
+# same (`benchmarks.service_cpu`, `results/blas_threads.txt`).
+SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1"}
 
 
 def _say(line: str) -> None:
@@ -63,7 +69,8 @@ class Supervisor:
         ns: the cell namespace.
         log_dir: per-instance log files ``<instance>.log`` go here (appended across
             restarts); None: the services inherit the launcher's stdout/stderr.
-        env: environment variables set for the services on top of the launcher's.
+        env: environment variables set for the services on top of the launcher's; the
+            launcher's own, and then `env`, override `SINGLE_THREAD_ENV`.
         on_event: called with each launcher message (restarts); default prints to stderr.
         secure: a host folder of ``torc secure init``, passed to every service as
             ``--secure`` (each logs in as its own role); None: plain TCP.
@@ -97,8 +104,7 @@ class Supervisor:
 
     @staticmethod
     def _child_env(extra: dict[str, str]) -> dict[str, str]:
-        env = dict(os.environ)
-        env.update(extra)
+        env = {**SINGLE_THREAD_ENV, **os.environ, **extra}
         path = env.get("PYTHONPATH", "")
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), path) if p)
         env["PYTHONUNBUFFERED"] = "1"  # log lines reach the file as they are written

@@ -38,7 +38,8 @@ class EchoService(Service):
         return [Endpoint("ping", HealthRequest, self.ping)]
 
     def ping(self, request: HealthRequest) -> HealthReply:
-        """The health reply with this process's pid in `detail['pid']`."""
+        """The health reply with this process's pid in `detail['pid']` and its
+        OpenBLAS thread setting in `detail['openblas_threads']`."""
         reply = self.health(request)
         return HealthReply(
             service=reply.service,
@@ -48,6 +49,7 @@ class EchoService(Service):
             detail={
                 "pid": str(os.getpid()),
                 "child_pid": str(self.child.pid) if self.child is not None else "",
+                "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS", ""),
             },
         )
 

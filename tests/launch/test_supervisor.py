@@ -165,3 +165,18 @@ def test_sigterm_to_a_script_stops_the_services_it_started(router, tmp_path):
         _until(lambda: not _alive(pid), 10.0, "the service stopped")
     finally:
         script.kill()
+
+
+def test_services_do_linear_algebra_in_one_thread_unless_told(router, tmp_path, monkeypatch):
+    """A service runs OpenBLAS single-threaded by default; the launcher's own setting and
+    the supervisor's `env` win over that default."""
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    manifest = _manifest(ServiceSpec("echo", ECHO))
+    threads = []
+    for env, launcher in ((None, None), (None, "2"), ({"OPENBLAS_NUM_THREADS": "3"}, "2")):
+        if launcher is not None:
+            monkeypatch.setenv("OPENBLAS_NUM_THREADS", launcher)
+        with Supervisor(manifest, router.endpoint, NS, tmp_path, env=env) as sup:
+            sup.wait_ready(READY_S)
+            threads.append(_ping(router.endpoint).detail["openblas_threads"])
+    assert threads == ["1", "2", "3"]
