@@ -1,0 +1,146 @@
+"""CPU time per demo step of each service process, and of its busiest threads.
+
+Runs one warm-up episode and then `--seeds` demo episodes in one cell of the default
+manifest (each service its own process, as in `torc demo`), and prints, per service, the
+CPU time (user + system, from /proc, the processes it started included) that the measured
+episodes took, per step, with its three busiest threads. CPU time, unlike wall time, shows
+work that runs beside the episode's critical path: threads that spin while they wait
+(OpenBLAS's workers did, 0.2 s per step in the grasp service), or work after a reply.
+Compare two settings in one run with `--env`: each value runs in its own cell, in turn,
+`--rounds` times.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.service_cpu --env OPENBLAS_NUM_THREADS=2
+--env OPENBLAS_NUM_THREADS=1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import statistics
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from benchmarks.demo_episodes import _children_by_parent, _descendants
+from protocol import keys as K
+from protocol import messages as m
+from protocol.bus import Bus
+from protocol.router import Router
+from services.launch.demo import free_port
+from services.launch.manifest import DEFAULT_MANIFEST
+from services.launch.supervisor import Supervisor, sigterm_exits
+
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+_SHOWN = ("sim", "perception", "grasp", "motion", "planner")
+
+
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds of each live thread of `pid`, keyed ``"<tid> <name>"``."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue  # the thread ended
+        name = stat.split("(", 1)[1].rsplit(")", 1)[0]
+        fields = stat.rsplit(")", 1)[1].split()
+        out[f"{task.name} {name}"] = (int(fields[11]) + int(fields[12])) * _TICK_S
+    return out
+
+
+def _snapshot(sup: Supervisor) -> dict[str, dict[str, float]]:
+    """Per service instance: CPU seconds per thread of it and of its child processes."""
+    children = _children_by_parent()
+    out: dict[str, dict[str, float]] = {}
+    for name, pid in sup.pids().items():
+        threads: dict[str, float] = {}
+        for p in _descendants(pid, children):
+            with contextlib.suppress(OSError):  # the process ended
+                threads.update({f"{p}:{k}": v for k, v in thread_cpu_s(p).items()})
+        out[name] = threads
+    return out
+
+
+def _measure(env: dict[str, str], args: argparse.Namespace) -> tuple[int, float, dict]:
+    """(steps, wall [s], per service: (CPU [s], top three threads' CPU [s])) of one cell."""
+    ns, keys = "cpu", K.Keys("cpu")
+    logs = Path(tempfile.mkdtemp(prefix="torc-cpu-"))
+    with (
+        Router(free_port()) as router,
+        Supervisor(DEFAULT_MANIFEST, router.endpoint, ns, log_dir=logs, env=env) as sup,
+        Bus.connect(router.endpoint, "bench") as bus,
+    ):
+        sup.wait_ready(120.0)
+
+        def episode(seed: int, eid: str) -> m.EpisodeResult:
+            request = m.EpisodeRequest(
+                scene=args.scene, policy=args.policy, seed=seed, max_picks=10, episode_id=eid
+            )
+            return bus.call(
+                keys.endpoint(K.PLANNER, K.PLANNER_RUN), request, m.EpisodeResult, 1800.0
+            )
+
+        episode(1000, "warm-up")  # first renders, imports and caches
+        before, t0, steps = _snapshot(sup), time.perf_counter(), 0
+        for seed in range(args.seeds):
+            steps += len(episode(seed, f"e{seed}").steps)
+        wall, after = time.perf_counter() - t0, _snapshot(sup)
+    per_service = {}
+    for name, threads in after.items():
+        used = {k: v - before.get(name, {}).get(k, 0.0) for k, v in threads.items()}
+        top = sorted(used.values(), reverse=True)[:3]
+        per_service[name] = (sum(used.values()), top)
+    return steps, wall, per_service
+
+
+def main() -> None:
+    sigterm_exits()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3, help="measured episodes per cell (3)")
+    parser.add_argument("--rounds", type=int, default=1, help="cells per --env setting (1)")
+    parser.add_argument("--scene", default="demo", help="scene name (default demo)")
+    parser.add_argument("--policy", default="random", help="selection policy (random)")
+    parser.add_argument(
+        "--env", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
+        help="environment of the services for one setting; repeat to compare settings "
+        "(default: one setting, the launcher's defaults)",
+    )  # fmt: skip
+    args = parser.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    settings = [dict(kv.split("=", 1) for kv in text.split(",") if kv) for text in args.env or [""]]
+    results: dict[int, list[tuple[int, float, dict]]] = defaultdict(list)
+    for r in range(args.rounds):
+        for i, env in enumerate(settings):
+            steps, wall, services = _measure(env, args)
+            results[i].append((steps, wall, services))
+            cpu = sum(c for c, _ in services.values())
+            print(
+                f"round {r + 1} {env or 'defaults'}: {steps} steps, {wall / steps:.2f} s wall "
+                f"and {cpu / steps:.2f} s CPU per step",
+                flush=True,
+            )
+    for i, env in enumerate(settings):
+        runs = results[i]
+        steps = sum(s for s, _, _ in runs)
+        print(f"\n{env or 'defaults'}: {steps} steps over {len(runs)} cell(s); per step:")
+        print(f"  wall {sum(w for _, w, _ in runs) / steps:.3f} s (medians of rounds "
+              f"{statistics.median(w / s for s, w, _ in runs):.3f} s)")  # fmt: skip
+        cpu_total = 0.0
+        for name in sorted(runs[0][2]):
+            if name.split("-")[0] not in _SHOWN:
+                continue
+            cpu = sum(r[2][name][0] for r in runs if name in r[2]) / steps
+            top = runs[-1][2][name][1]
+            cpu_total += cpu
+            threads = ", ".join(f"{t / runs[-1][0]:.3f}" for t in top)
+            print(f"  {name:14s} CPU {cpu:.3f} s   busiest threads (last round) {threads} s")
+        others = sum(c for r in runs for n, (c, _) in r[2].items() if n.split("-")[0] not in _SHOWN)
+        print(f"  other services CPU {others / steps:.3f} s; all services "
+              f"{cpu_total + others / steps:.3f} s")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
