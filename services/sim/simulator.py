@@ -413,7 +413,8 @@ class Simulator:
         passed. The arm's contact force and the deadline are checked at chunk ends.
         """
         duration = float(spline.x[-1])
-        t = np.minimum(np.arange(1, int(np.ceil(duration / dt - 1e-9)) + 1) * dt, duration)
+        steps = max(1, int(np.ceil(duration / dt - 1e-9)))  # one, for a blink-short segment
+        t = np.minimum(np.arange(1, steps + 1) * dt, duration)
         targets = spline(t)
         commands = targets + spline(t, 1) * self._lead_s
         model, data, step = self.model, self.data, mujoco.mj_step

@@ -103,6 +103,16 @@ def test_a_valid_trajectory_runs_and_tracks(robot, sim):
     assert sim.data.time - t0 == pytest.approx(seg.times_s[-1] + 0.3, abs=0.01)
 
 
+def test_a_segment_shorter_than_a_physics_step_runs_one_step(sim):
+    """Two samples 1e-13 s apart pass every check: the servo then runs one step to the end
+    sample, not none (it used to fail on an empty list of step targets)."""
+    q0 = sim.arm_q()
+    t0 = sim.data.time
+    out = sim.execute([TrajectorySegment(np.array([0.0, 1e-13]), np.stack([q0, q0]))])
+    assert out.ok and out.segments_done == 1, out.reason
+    assert sim.data.time - t0 == pytest.approx(sim.model.opt.timestep + 0.3, abs=1e-6)
+
+
 def test_a_later_segment_off_the_arm_stops_with_a_reason(robot, sim, monkeypatch):
     """When contact has pushed the arm off a later segment's start, execution stops before
     that segment with the offset in the reason; it is not blended in."""
