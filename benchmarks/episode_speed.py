@@ -27,14 +27,28 @@ _SERVICE = re.compile(r"(\w+) ([0-9.]+) s")
 
 
 def _worktree(rev: str) -> Path:
-    """The baseline's checkout (made on first use)."""
-    path = ROOT / "out" / "baseline" / rev
+    """The checkout of commit `rev` under `out/baseline/<its hash>` (made on first use):
+    a branch name or `HEAD~1` resolves to its commit first, so a reused checkout is never
+    another commit's."""
+    resolved = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if resolved.returncode != 0:
+        raise SystemExit(f"{rev!r} is not a commit of {ROOT}")
+    commit = resolved.stdout.strip()
+    path = ROOT / "out" / "baseline" / commit[:7]
     if not (path / "benchmarks" / "demo_episodes.py").exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         subprocess.run(
-            ["git", "-C", str(ROOT), "worktree", "add", "--detach", "--force", str(path), rev],
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", "--force", str(path), commit],
             check=True,
         )
+    head = subprocess.run(
+        ["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    if head != commit:
+        raise SystemExit(f"{path} holds {head[:7]}, not {commit[:7]}: remove it to check out {rev}")
     return path
 
 

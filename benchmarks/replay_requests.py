@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import statistics
 import sys
@@ -120,6 +121,12 @@ def main() -> None:
         "deterministic: a change meant to keep it must give the same bytes)",
     )
     args = parser.parse_args()
+    if args.service == K.SIM and args.repeats != 1:
+        parser.error(
+            "--service sim replays the episode's physics once, in order: a repeat would "
+            "execute each trajectory again from where the last one ended"
+        )
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the simulator's observations render
     ignored = TIMING_FIELDS | frozenset(args.ignore)
     profiler = cProfile.Profile() if args.profile else None
     requests = sorted(args.dir.glob(f"*-{args.service}-*.req"))

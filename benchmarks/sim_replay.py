@@ -7,7 +7,9 @@ code (`services.sim.service.SimService` of that tree). Prints each round's CPU s
 spent in the executions (process time: less moved by other programs on a shared machine
 than wall time), their minimum and median per tree, the ratio baseline / this tree, and
 whether both trees' executions ended in the same state bit for bit (the final joints,
-simulated time, objects held, binned, dropped and disturbed, and the reason of each).
+simulated time, largest tracking error, objects held, binned, dropped and disturbed, and
+the reason of each). An episode whose executions all ran to the end exercises no abort;
+the tracking abort's rerun is checked by `tests/sim/test_trajectory.py`.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.sim_replay out/rec_demo --baseline REV``.
 """
@@ -48,7 +50,8 @@ for path in sorted(Path(sys.argv[1]).glob("*-sim-*.req")):
         cpu_s += time.process_time() - t0
         n += 1
         digest.update(np.asarray(reply.final_q_rad, float).tobytes())
-        digest.update(repr((reply.sim_time_s, reply.held_object_id, reply.in_bin_ids,
+        digest.update(repr((reply.sim_time_s, reply.max_tracking_error_rad,
+                            reply.held_object_id, reply.in_bin_ids,
                             reply.dropped_ids, reply.disturbed_ids, reply.reason)).encode())
 service.close()
 print(json.dumps({"cpu_s": cpu_s, "executions": n, "digest": digest.hexdigest()}))

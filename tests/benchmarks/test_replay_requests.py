@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import msgpack
 import numpy as np
 
@@ -35,3 +38,15 @@ def test_values_beyond_the_tolerance_and_other_fields_differ() -> None:
     old, new = _wire(q, 0.1), _wire(q, 0.1)
     new["reason"] = "segment 0: stopped"
     assert _differences(old, new) == [".reason: '' -> 'segment 0: stopped'"]
+
+
+def test_the_simulator_replay_refuses_repeats(tmp_path) -> None:
+    """Physics replays once, in order: a repeat would run each trajectory from the wrong
+    state, so `--repeats` above 1 is refused before anything runs."""
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks.replay_requests", str(tmp_path),
+         "--service", "sim", "--repeats", "2"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 2
+    assert "--service sim replays the episode's physics once" in out.stderr
