@@ -37,40 +37,50 @@ _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 _SHOWN = ("sim", "perception", "grasp", "motion", "planner")
 
 
+def _stat_fields(path: Path) -> list[str]:
+    """The fields of a /proc `stat` file after the command name (field 3 on)."""
+    return path.read_text().rsplit(")", 1)[1].split()
+
+
 def thread_cpu_s(pid: int) -> dict[str, float]:
-    """CPU seconds of each live thread of `pid`, keyed ``"<tid> <name>"``."""
+    """CPU seconds (user + system) of each live thread of `pid`, keyed by thread id."""
     out = {}
     for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            stat = (task / "stat").read_text()
-        except OSError:
-            continue  # the thread ended
-        name = stat.split("(", 1)[1].rsplit(")", 1)[0]
-        fields = stat.rsplit(")", 1)[1].split()
-        out[f"{task.name} {name}"] = (int(fields[11]) + int(fields[12])) * _TICK_S
+        with contextlib.suppress(OSError):  # the thread ended
+            fields = _stat_fields(task / "stat")
+            out[task.name] = (int(fields[11]) + int(fields[12])) * _TICK_S
     return out
 
 
-def _snapshot(sup: Supervisor) -> dict[str, dict[str, float]]:
-    """Per service instance: CPU seconds per thread of it and of its child processes."""
+def process_cpu_s(pid: int) -> float:
+    """CPU seconds of process `pid`: all its threads, ended ones included, and its
+    children that ended and were waited for."""
+    fields = _stat_fields(Path(f"/proc/{pid}/stat"))
+    return sum(int(f) for f in fields[11:15]) * _TICK_S  # utime, stime, cutime, cstime
+
+
+def _snapshot(sup: Supervisor) -> dict[str, tuple[float, dict[str, float]]]:
+    """Per service instance: (CPU seconds of it and of the processes it started, CPU
+    seconds per live thread of them keyed ``"<pid>:<tid>"``)."""
     children = _children_by_parent()
-    out: dict[str, dict[str, float]] = {}
+    out: dict[str, tuple[float, dict[str, float]]] = {}
     for name, pid in sup.pids().items():
-        threads: dict[str, float] = {}
+        total, threads = 0.0, {}
         for p in _descendants(pid, children):
             with contextlib.suppress(OSError):  # the process ended
+                total += process_cpu_s(p)
                 threads.update({f"{p}:{k}": v for k, v in thread_cpu_s(p).items()})
-        out[name] = threads
+        out[name] = (total, threads)
     return out
 
 
 def _measure(env: dict[str, str], args: argparse.Namespace) -> tuple[int, float, dict]:
     """(steps, wall [s], per service: (CPU [s], top three threads' CPU [s])) of one cell."""
     ns, keys = "cpu", K.Keys("cpu")
-    logs = Path(tempfile.mkdtemp(prefix="torc-cpu-"))
     with (
+        tempfile.TemporaryDirectory(prefix="torc-cpu-") as logs,
         Router(free_port()) as router,
-        Supervisor(DEFAULT_MANIFEST, router.endpoint, ns, log_dir=logs, env=env) as sup,
+        Supervisor(DEFAULT_MANIFEST, router.endpoint, ns, log_dir=Path(logs), env=env) as sup,
         Bus.connect(router.endpoint, "bench") as bus,
     ):
         sup.wait_ready(120.0)
@@ -84,16 +94,32 @@ def _measure(env: dict[str, str], args: argparse.Namespace) -> tuple[int, float,
             )
 
         episode(1000, "warm-up")  # first renders, imports and caches
-        before, t0, steps = _snapshot(sup), time.perf_counter(), 0
+        pids, before, t0, steps = sup.pids(), _snapshot(sup), time.perf_counter(), 0
         for seed in range(args.seeds):
             steps += len(episode(seed, f"e{seed}").steps)
         wall, after = time.perf_counter() - t0, _snapshot(sup)
+        restarted = sorted(n for n, pid in pids.items() if sup.pids().get(n) != pid)
+    if steps == 0:
+        raise SystemExit("the measured episodes took no step: nothing to divide by")
+    if restarted:
+        raise SystemExit(f"services restarted during the measurement: {restarted}")
     per_service = {}
-    for name, threads in after.items():
-        used = {k: v - before.get(name, {}).get(k, 0.0) for k, v in threads.items()}
-        top = sorted(used.values(), reverse=True)[:3]
-        per_service[name] = (sum(used.values()), top)
+    for name, (total, threads) in after.items():
+        old_total, old_threads = before.get(name, (0.0, {}))
+        used = [v - old_threads.get(k, 0.0) for k, v in threads.items()]
+        per_service[name] = (total - old_total, sorted(used, reverse=True)[:3])
     return steps, wall, per_service
+
+
+def _settings(texts: list[str]) -> list[dict[str, str]]:
+    """The `--env` values as environments; `[{}]` (the defaults) when none is given."""
+    settings = []
+    for text in texts or [""]:
+        pairs = [kv for kv in text.split(",") if kv]
+        if any("=" not in kv or kv.startswith("=") for kv in pairs):
+            raise SystemExit(f"--env takes KEY=VALUE[,KEY=VALUE], got {text!r}")
+        settings.append(dict(kv.split("=", 1) for kv in pairs))
+    return settings
 
 
 def main() -> None:
@@ -110,7 +136,7 @@ def main() -> None:
     )  # fmt: skip
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
-    settings = [dict(kv.split("=", 1) for kv in text.split(",") if kv) for text in args.env or [""]]
+    settings = _settings(args.env)
     results: dict[int, list[tuple[int, float, dict]]] = defaultdict(list)
     for r in range(args.rounds):
         for i, env in enumerate(settings):

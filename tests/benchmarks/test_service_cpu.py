@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 import time
 
-from benchmarks.service_cpu import thread_cpu_s
+import pytest
+
+from benchmarks.service_cpu import _settings, process_cpu_s, thread_cpu_s
 
 
 def _spin(seconds: float, spun: threading.Event, done: threading.Event) -> None:
@@ -29,6 +33,30 @@ def test_a_busy_thread_shows_its_cpu_time_and_an_idle_one_none():
     done.set()
     busy.join()
     idle.join()
-    by_tid = {key.split()[0]: cpu for key, cpu in threads.items()}  # keys "<tid> <name>"
-    assert by_tid[str(busy.native_id)] >= 0.25
-    assert by_tid[str(idle.native_id)] < 0.05
+    assert threads[str(busy.native_id)] >= 0.25
+    assert threads[str(idle.native_id)] < 0.05
+
+
+def test_a_process_counts_its_ended_threads_and_its_waited_for_children():
+    """Ended threads and reaped children stay in the process's CPU time: the services'
+    short-lived threads (the planner's recorder, the console's) are not lost."""
+    before = process_cpu_s(os.getpid())
+    spun, done = threading.Event(), threading.Event()
+    done.set()  # the thread ends right after spinning
+    worker = threading.Thread(target=_spin, args=(0.2, spun, done))
+    worker.start()
+    worker.join()
+    child = subprocess.run(
+        [sys.executable, "-c", "import time\nt = time.process_time() + 0.2\n"
+         "while time.process_time() < t: pass"],
+        check=True, timeout=60,
+    )  # fmt: skip
+    assert child.returncode == 0
+    assert process_cpu_s(os.getpid()) - before >= 0.35
+
+
+def test_env_settings_are_parsed_and_bad_ones_refused():
+    assert _settings([]) == [{}]
+    assert _settings(["A=1,B=x=y", "A=2"]) == [{"A": "1", "B": "x=y"}, {"A": "2"}]
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        _settings(["OPENBLAS_NUM_THREADS"])
