@@ -1,11 +1,12 @@
 """Demo episodes of a baseline commit and of this tree, side by side on the same machine.
 
-Checks the baseline out as a git worktree under `out/baseline/<rev>` (once), then runs
-``benchmarks.demo_episodes`` in the baseline tree and in this one, alternating, `--rounds`
-times each, with the same scene, policy and seeds, and prints the mean step time and the
-mean time per step of each service for both, with the ratio baseline / this tree. Both
-trees run on this checkout's virtual environment (the baseline's imports come first from
-its own tree). Each service runs as its own process, as in `torc demo`.
+Checks the baseline out as a git worktree under `out/baseline/<commit>` (once), then runs
+``benchmarks.demo_episodes`` in the baseline tree and in this one, alternating (the tree
+that goes first changes each round), `--rounds` times each, with the same scene, policy and
+seeds, and prints the mean step time and the mean time per step of each service for both,
+with the ratio baseline / this tree. Both trees run on this checkout's virtual environment
+(the baseline's imports come first from its own tree). Each service runs as its own process,
+as in `torc demo`.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.episode_speed --baseline 83c0e26``.
 """
@@ -90,7 +91,8 @@ def main() -> None:
     steps: dict[str, list[float]] = defaultdict(list)
     services: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in range(args.rounds):
-        for name, tree in trees.items():
+        order = list(trees.items())  # the trees take turns at going first
+        for name, tree in order if r % 2 == 0 else order[::-1]:
             step_s, by_service, summary = _run(tree, args)
             steps[name].append(step_s)
             for k, v in by_service.items():

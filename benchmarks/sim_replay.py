@@ -1,15 +1,15 @@
 """The simulator's executions of a recorded episode: a baseline tree against this one.
 
 Replays the simulator's requests recorded by ``benchmarks.profile_episode --record DIR``
-(the reset, then every execute in order; observations are left out, as rendering changes
-no state) in a fresh process per tree and round, the trees alternating, each on its own
-code (`services.sim.service.SimService` of that tree). Prints each round's CPU seconds
-spent in the executions (process time: less moved by other programs on a shared machine
-than wall time), their minimum and median per tree, the ratio baseline / this tree, and
-whether both trees' executions ended in the same state bit for bit (the final joints,
-simulated time, largest tracking error, objects held, binned, dropped and disturbed, and
-the reason of each). An episode whose executions all ran to the end exercises no abort;
-the tracking abort's rerun is checked by `tests/sim/test_trajectory.py`.
+(the reset, then every execute in order; observations are left out, as rendering changes no
+state) in a fresh process per tree and round, the trees alternating (the one that goes first
+changes each round), each on its own code (`services.sim.service.SimService` of that tree).
+Prints each round's CPU seconds spent in the executions (process time: less moved by other
+programs on a shared machine than wall time), their minimum and median per tree, the ratio
+baseline / this tree, and whether both trees' executions ended in the same state bit for bit
+(the final joints, simulated time, largest tracking error, objects held, binned, dropped and
+disturbed, and the reason of each). An episode whose executions all ran to the end exercises
+no abort; the tracking abort's rerun is checked by `tests/sim/test_trajectory.py`.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.sim_replay out/rec_demo --baseline REV``.
 """
@@ -81,7 +81,8 @@ def main() -> None:
     digests: dict[str, set[str]] = {name: set() for name in trees}
     load = os.getloadavg()[0]
     for r in range(1, args.rounds + 1):
-        for name, tree in trees.items():
+        order = list(trees.items())  # the trees take turns at going first
+        for name, tree in order if r % 2 else order[::-1]:
             got = _run(tree, args.dir)
             cpu[name].append(got["cpu_s"])
             digests[name].add(got["digest"])
