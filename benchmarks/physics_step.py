@@ -8,7 +8,13 @@ an episode is mostly these steps (a pick's trajectories are a few thousand of th
 motion service's scaled velocity, acceleration and jerk limits): the count of `mj_step`
 calls per pick is in `benchmarks.profile_episode`'s profile.
 
-Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.physics_step [--scenes demo clutter_0000]``.
+With `--recording DIR` (a ``benchmarks.profile_episode --record`` folder) it replays that
+episode's simulator requests instead (the reset, then every execute, in order) and prints
+the same timers over all of its physics steps: the stages as a real pick spends them, with
+contacts while grasping and carrying.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python -m benchmarks.physics_step [--scenes demo clutter_0000]``
+or ``... -m benchmarks.physics_step --recording out/rec_demo``.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -39,14 +46,67 @@ STAGES = (
 )
 
 
+def _print_timers(data: mujoco.MjData) -> None:
+    for label, timer_name in STAGES:
+        timer = data.timer[int(getattr(mujoco.mjtTimer, timer_name))]
+        if timer.number:
+            print(f"  {label:<24}{timer.duration / timer.number * 1e6:7.1f} us")
+
+
+def replay(recording: Path) -> None:
+    """MuJoCo's stage timers over the physics steps of a recorded episode's executions."""
+    from protocol import codec
+    from services.sim.service import SimConfig, SimService
+
+    requests = sorted(recording.glob("*-sim-*.req"))
+    if not any(p.stem.endswith("-execute") for p in requests):
+        raise SystemExit(f"no recorded sim executions in {recording}")
+    service = SimService(SimConfig())
+    routes = {ep.name: (ep.request, ep.handler) for ep in service.endpoints()}
+    executions, t0, data = 0, 0.0, None
+    for path in requests:
+        endpoint = path.stem.rsplit("-", 1)[-1]
+        if endpoint not in ("reset", "execute"):
+            continue
+        request_type, handler = routes[endpoint]
+        request = codec.decode(path.read_bytes(), request_type)
+        if endpoint == "reset":
+            handler(request)
+            data = service.sim.data  # timers from the episode's first execution on
+            for timer in data.timer:
+                timer.duration, timer.number = 0.0, 0
+            continue
+        start = time.perf_counter()
+        handler(request)
+        t0 += time.perf_counter() - start
+        executions += 1
+    if data is None:
+        raise SystemExit(f"no recorded sim reset in {recording}")
+    steps = data.timer[int(mujoco.mjtTimer.mjTIMER_STEP)].number
+    print(
+        f"{recording}: {executions} executions, {steps} physics steps, "
+        f"{t0 / max(steps, 1) * 1e6:.1f} us per step of execution wall time (the servo loop, "
+        f"its checks and the held-object queries included)"
+    )
+    _print_timers(data)
+    service.close()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", default=["demo", "clutter_0000"])
     parser.add_argument("--steps", type=int, default=3000, help="physics steps timed (3000)")
+    parser.add_argument(
+        "--recording", type=Path, help="replay this profile_episode --record folder instead"
+    )
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
-    robot = load_robot()
     print(f"load at start: {os.getloadavg()[0]:.2f}")
+    if args.recording is not None:
+        replay(args.recording)
+        print(f"load at end: {os.getloadavg()[0]:.2f}")
+        return
+    robot = load_robot()
     for name in args.scenes:
         sim = settled_at_observe(name, robot)
         model, data = sim.model, sim.data
@@ -66,10 +126,7 @@ def main() -> None:
             f"{wall_us:.1f} us per step from Python (the loop's own work included); "
             f"{data.ncon} contacts at the end"
         )
-        for label, timer_name in STAGES:
-            timer = data.timer[int(getattr(mujoco.mjtTimer, timer_name))]
-            if timer.number:
-                print(f"  {label:<24}{timer.duration / timer.number * 1e6:7.1f} us")
+        _print_timers(data)
         sim.close()
     print(f"load at end: {os.getloadavg()[0]:.2f}")
 
