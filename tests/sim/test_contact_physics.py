@@ -74,3 +74,47 @@ def test_a_motion_through_the_arm_itself_is_stopped(robot) -> None:
     d = sim.data
     touching = [robot_geom[c.geom1] and robot_geom[c.geom2] for c in d.contact[: d.ncon]]
     assert any(touching)
+
+
+def _arm_contact_n_summed_over_all(sim: Simulator) -> tuple[float, float]:
+    """Test double: `Simulator._arm_contact_n` without its early exit (the sums over every
+    contact, as it computed them before the exit)."""
+    contact = sim.data.contact
+    geoms = contact.geom
+    if len(geoms) == 0:
+        return 0.0, 0.0
+    robot, static = sim._geom_robot, sim._geom_static
+    g1, g2 = geoms[:, 0], geoms[:, 1]
+    forces = []
+    for hits in ((robot[g1] & static[g2]) | (robot[g2] & static[g1]), robot[g1] & robot[g2]):
+        rows = contact.efc_address[hits]
+        forces.append(float(np.abs(sim.data.efc_force[rows[rows >= 0]]).sum()))
+    return forces[0], forces[1]
+
+
+def test_the_arm_contact_check_sums_as_over_every_contact(robot, monkeypatch) -> None:
+    """At every check of a motion into the arm itself and of a press onto the table, the
+    forces are those of the sums over every contact: zero where no robot-world or
+    robot-robot contact exists, the same bits where one does, on the world and on itself."""
+    seen: list[tuple[float, float]] = []
+    for target in ("itself", "table"):
+        sim = Simulator(_one_box(0.8), robot, sleep=False)
+        checked = sim._arm_contact_n
+
+        def both(sim=sim, checked=checked) -> tuple[float, float]:
+            fast, full = checked(), _arm_contact_n_summed_over_all(sim)
+            assert fast == full
+            seen.append(fast)
+            return fast
+
+        monkeypatch.setattr(sim, "_arm_contact_n", both)
+        home = np.array(robot.spec.home_q)
+        if target == "itself":
+            sim.execute([move(home, np.array(INTO_ITSELF_Q), 4.0)])
+        else:
+            above = ik(robot, (0.40, 0.30, 0.20), home)
+            sim.execute(
+                [move(home, above, 2.0), move(above, ik(robot, (0.40, 0.30, -0.05), above), 2.0)]
+            )
+    world, itself = [w for w, _ in seen], [s for _, s in seen]
+    assert 0.0 in world and max(world) > 0.0 and max(itself) > 0.0
