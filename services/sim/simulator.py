@@ -185,10 +185,6 @@ class Simulator:
         robot_bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot_names]
         self._geom_robot = np.isin(m.geom_bodyid, robot_bodies)  # (ngeom,) on the arm
         self._geom_static = m.geom_bodyid == 0  # (ngeom,) on the world body
-        robot, static = self._geom_robot, self._geom_static
-        # (ngeom, ngeom): geom pairs whose contacts `_arm_contact_n` sums (robot on the
-        # static world or on itself, either order).
-        self._arm_pair = (robot[:, None] & (static | robot)[None]) | (static[:, None] & robot)
         if m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
             raise ValueError("the arm's contact force check reads elliptic-cone contacts")
         first_q = int(self._arm_qpos[0])
@@ -330,9 +326,7 @@ class Simulator:
         """
         contact = self.data.contact
         geoms = contact.geom
-        # Most checks find no such contact: then both sums are 0.0, as the full sums below
-        # would be over no rows, for a fifth of their cost.
-        if len(geoms) == 0 or not self._arm_pair[geoms[:, 0], geoms[:, 1]].any():
+        if len(geoms) == 0:
             return 0.0, 0.0
         robot, static = self._geom_robot, self._geom_static
         g1, g2 = geoms[:, 0], geoms[:, 1]
